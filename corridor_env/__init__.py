@@ -1,0 +1,51 @@
+"""corridor_env: the corridor-tracking Gymnasium environment of corridor-nmpc.
+
+``import corridor_env`` registers ``CorridorTracking-v0``; ``gym.make("corridor_env:CorridorTracking-v0")``
+reaches it without a prior import.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from corridor_env.costs import (
+    HARDWARE,
+    PARAMETER_SETS,
+    SIMULATION,
+    VARIANTS,
+    CostWeights,
+    ParameterSet,
+    SlackPenalty,
+    get_parameter_set,
+)
+from corridor_env.env import CorridorTrackingEnv
+from corridor_env.params import RobotParams
+from corridor_env.paths import CirclePath, LinePath, ReferencePath, WaypointPath, make_path
+from corridor_env.scenarios import MULTI_IC_PAIRS, MULTI_IC_STUDIES, SCENARIOS, Scenario, get_scenario
+
+ENV_ID = "CorridorTracking-v0"
+
+if ENV_ID not in registry:
+    register(id=ENV_ID, entry_point="corridor_env.env:CorridorTrackingEnv")
+
+__all__ = [
+    "ENV_ID",
+    "HARDWARE",
+    "MULTI_IC_PAIRS",
+    "MULTI_IC_STUDIES",
+    "PARAMETER_SETS",
+    "SCENARIOS",
+    "SIMULATION",
+    "VARIANTS",
+    "CirclePath",
+    "CorridorTrackingEnv",
+    "CostWeights",
+    "LinePath",
+    "ParameterSet",
+    "ReferencePath",
+    "RobotParams",
+    "Scenario",
+    "SlackPenalty",
+    "WaypointPath",
+    "get_parameter_set",
+    "get_scenario",
+    "make_path",
+]

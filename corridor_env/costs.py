@@ -1,0 +1,134 @@
+"""The paper's cost weights, slack penalties and stage cost (SPEC §4), written once.
+
+The NMPC controllers and the env's reward both use these definitions, so RL and NMPC optimise
+the same objective.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+VARIANTS: tuple[str, ...] = ("standard", "hard", "soft_fixed", "soft_no_adaptive", "improved")
+SOFT_VARIANTS: tuple[str, ...] = ("soft_fixed", "soft_no_adaptive", "improved")
+
+
+def _vector(name: str, values: Sequence[float], n: int) -> tuple[float, ...]:
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have {n} diagonal entries, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
+        raise ValueError(f"{name} entries must be finite and non-negative, got {values!r}")
+    return tuple(float(v) for v in arr)
+
+
+@dataclass(frozen=True)
+class SlackPenalty:
+    """Per-step slack penalty [2.11-2.13]: ``lambda_lin*S + rho_base*S^2 + rho_base*gamma*S^3``.
+
+    ``rho(S) = rho_base*(1 + gamma*S)`` is the "adaptive" weight on S^2.
+    """
+
+    rho_base: float = 5e4
+    gamma: float = 0.0
+    lambda_lin: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("rho_base", "gamma", "lambda_lin"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be finite and non-negative, got {value!r}")
+
+    def __call__(self, S: Any) -> Any:
+        """Penalty of slack ``S >= 0`` (float, array or CasADi symbol)."""
+        return self.lambda_lin * S + self.rho_base * S**2 + self.rho_base * self.gamma * S**3
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Diagonal weights of the tracking cost [2.3]: Q (5), R (2), terminal Q_T (5)."""
+
+    Q: tuple[float, ...]
+    R: tuple[float, ...]
+    Q_T: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "Q", _vector("Q", self.Q, 5))
+        object.__setattr__(self, "R", _vector("R", self.R, 2))
+        object.__setattr__(self, "Q_T", _vector("Q_T", self.Q_T, 5))
+
+
+@dataclass(frozen=True)
+class ParameterSet:
+    """A named parameter set of the paper: cost weights and per-variant slack penalties."""
+
+    name: str
+    weights: CostWeights
+    penalties: Mapping[str, SlackPenalty] = field(default_factory=dict)
+    notes: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "penalties", MappingProxyType(dict(self.penalties)))
+
+    def penalty(self, variant: str) -> SlackPenalty | None:
+        """The slack penalty of a variant (None for the ``standard`` and ``hard`` variants)."""
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+        if variant not in SOFT_VARIANTS:
+            return None
+        return self.penalties[variant]
+
+
+SIMULATION = ParameterSet(
+    name="simulation",
+    weights=CostWeights(Q=(150, 200, 150, 8, 2), R=(0.01, 0.01), Q_T=(200, 250, 200, 10, 3)),
+    penalties={
+        "soft_fixed": SlackPenalty(rho_base=5e4, gamma=0.0, lambda_lin=0.0),
+        "soft_no_adaptive": SlackPenalty(rho_base=5e4, gamma=0.0, lambda_lin=200.0),
+        "improved": SlackPenalty(rho_base=5e4, gamma=500.0, lambda_lin=200.0),
+    },
+    notes="SPEC §4 [3.1]; torque limit ±50 N·m (not stated by the paper) is in the scenarios.",
+)
+
+HARDWARE = ParameterSet(
+    name="hardware",
+    weights=CostWeights(Q=(100, 300, 120, 300, 80), R=(0.1, 0.1), Q_T=(200, 600, 240, 500, 120)),
+    penalties={
+        "soft_fixed": SlackPenalty(rho_base=5e4, gamma=0.0, lambda_lin=0.0),
+        # Not given by the paper (it runs no soft_no_adaptive on hardware): the improved
+        # variant's lambda_lin without the cubic term, by analogy with the simulation set.
+        "soft_no_adaptive": SlackPenalty(rho_base=5e4, gamma=0.0, lambda_lin=30.0),
+        "improved": SlackPenalty(rho_base=5e4, gamma=20.0, lambda_lin=30.0),
+    },
+    notes="SPEC §4 [4.1], torque ±5 N·m (in the scenarios); soft_no_adaptive is an assumption.",
+)
+
+PARAMETER_SETS: Mapping[str, ParameterSet] = MappingProxyType(
+    {"simulation": SIMULATION, "hardware": HARDWARE}
+)
+
+
+def get_parameter_set(name: str) -> ParameterSet:
+    """Look up a parameter set by name (``"simulation"`` or ``"hardware"``)."""
+    if name not in PARAMETER_SETS:
+        raise ValueError(f"parameter_set must be one of {sorted(PARAMETER_SETS)}, got {name!r}")
+    return PARAMETER_SETS[name]
+
+
+def quadratic(err: Sequence[Any], weights: Sequence[float]) -> Any:
+    """``sum_j w_j * err_j^2`` for a diagonal weight (floats, arrays or CasADi symbols)."""
+    total = 0.0
+    for e, w in zip(err, weights, strict=True):
+        if w != 0.0:
+            total = total + w * e * e
+    return total
+
+
+def slack(e_lat: Any, d_safe: float) -> Any:
+    """Corridor violation ``S = max(0, |e_lat| - d_safe)`` for floats or arrays."""
+    return np.maximum(np.abs(e_lat) - d_safe, 0.0)

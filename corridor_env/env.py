@@ -1,0 +1,401 @@
+"""The corridor-tracking Gymnasium environment on the paper's discrete model."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from corridor_env import dynamics
+from corridor_env.costs import ParameterSet, get_parameter_set, quadratic
+from corridor_env.geometry import HEADING_REFERENCES, tracking_errors_scalar, wrap_angle_scalar
+from corridor_env.params import ROBOT_PARAM_NAMES, RobotParams
+from corridor_env.paths import ReferencePath, path_parameter_names
+from corridor_env.scenarios import Scenario, get_scenario
+
+#: Entries of the observation header, before the preview rows (``obs_frame="global"``).
+GLOBAL_HEADER = ("theta", "v", "omega", "e_lat", "e_lon", "e_psi")
+#: Entries of the observation header for ``obs_frame="robot"``.
+ROBOT_HEADER = ("cos_theta", "sin_theta", "v", "omega", "e_lat", "e_lon", "e_psi")
+#: Columns of one preview row (``obs_frame="global"``; ``"robot"`` rotates dx, dy into the body
+#: frame, wraps dtheta and divides the torques by the torque limit).
+PREVIEW_COLUMNS = ("dx_ref", "dy_ref", "dtheta_ref", "v_ref", "omega_ref", "tau_r_ref", "tau_l_ref")
+OBS_FRAMES = ("global", "robot")
+_RESET_OPTIONS = ("initial_lateral_error", "initial_heading_error")
+_SCENARIO_OVERRIDES = ("initial_lateral_error", "initial_heading_error", "n_samples")
+
+
+class CorridorTrackingEnv(gym.Env):
+    """Torque-level trajectory tracking of a differential-drive robot in a narrow aisle.
+
+    The plant is the paper's forward-Euler model [1.19]; the robot must follow a reference
+    path (line or circle, SPEC §3) while its centre stays within ``±d_safe`` of the path
+    (the virtual safety corridor, [2.5]: ``d_safe = W_aisle/2 - W_robot/2 - d_margin = 0.05 m``).
+
+    ## Action Space
+
+    ``Box(-1, 1, (2,), float32)``: wheel torques divided by ``torque_limit``.
+
+    | Num | Action                  | Min | Max |
+    |-----|-------------------------|-----|-----|
+    | 0   | tau_r / torque_limit    | -1  | 1   |
+    | 1   | tau_l / torque_limit    | -1  | 1   |
+
+    Finite out-of-range actions are clipped (``info["torque"]`` is the applied torque in N·m);
+    NaN or inf raise ``ValueError``.
+
+    ## Observation Space
+
+    ``Box(-inf, inf, (H + (horizon + 1) * 7,), float32)``. A header of ``H`` entries is followed
+    by ``horizon + 1`` preview rows ``i = 0 .. horizon`` (the NMPC needs ``X_ref,0 .. X_ref,N_p``).
+    With ``obs_frame="global"`` (default, ``H = 6``) an NMPC acting on the observation alone gets
+    the results it gets from the global state: the dynamics are translation invariant, and the
+    preview carries everything the cost and the corridor need relative to the robot's position.
+
+    | Index                  | Observation (``obs_frame="global"``)               | Unit  |
+    |------------------------|----------------------------------------------------|-------|
+    | 0                      | theta, global heading wrapped into (-pi, pi]       | rad   |
+    | 1                      | v                                                  | m/s   |
+    | 2                      | omega                                              | rad/s |
+    | 3                      | e_lat [2.7] (chord heading)                        | m     |
+    | 4                      | e_lon                                              | m     |
+    | 5                      | e_psi                                              | rad   |
+    | 6 + 7i + 0             | x_ref,k+i - x                                      | m     |
+    | 6 + 7i + 1             | y_ref,k+i - y                                      | m     |
+    | 6 + 7i + 2             | theta_ref,k+i - theta (unwrapped difference)       | rad   |
+    | 6 + 7i + 3             | v_ref,k+i                                          | m/s   |
+    | 6 + 7i + 4             | omega_ref,k+i                                      | rad/s |
+    | 6 + 7i + 5             | tau_r,ref,k+i (feed-forward [1.16])                | N·m   |
+    | 6 + 7i + 6             | tau_l,ref,k+i                                      | N·m   |
+
+    With ``obs_frame="robot"`` (for RL, ``H = 7``) the header is
+    ``[cos theta, sin theta, v, omega, e_lat, e_lon, e_psi]`` and each preview row holds dx, dy
+    rotated into the robot frame, ``wrap(theta_ref - theta)``, v_ref, omega_ref and the
+    feed-forward torques divided by ``torque_limit``. The global heading is still there (cos, sin)
+    because the paper's cost weights x and y differently.
+
+    ## Rewards
+
+    ``r_k = -reward_scale * l(X_{k+1}, tau_k)`` with the improved NMPC's stage cost [2.3, 2.13]
+
+    ``l = ||X_{k+1} - X_ref,k+1||²_Q + ||tau_k - tau_ref,k||²_R``
+    ``+ lambda_lin S + rho_base S² + rho_base gamma S³``,
+
+    ``S = max(0, |e_lat,k+1| - d_safe)``, with the weights of the scenario's paper parameter set
+    (the heading error is the unwrapped global difference, as in the NMPC). The state term is
+    taken after the action so that it depends on it; summed over an episode this is the NMPC's
+    objective but for the constant initial-state term and the terminal weight.
+
+    ## Starting State
+
+    The reference point at t = 0 shifted by ``initial_lateral_error`` along the left normal of the
+    reference heading, heading ``theta_ref(0) + initial_heading_error``, ``v = v_ref(0)``,
+    ``omega = omega_ref(0)`` (SPEC §3). Initial errors come, in priority order, from
+    ``reset(options=...)``, from uniform draws of ``self.np_random`` when ``initial_error_range``
+    is set, and from the scenario.
+
+    ## Episode End
+
+    Truncation after the scenario's ``n_samples`` samples (initial state included: 631 samples =
+    630 steps for the paper's simulations, 1280 for the hardware ones). With
+    ``terminate_on_collision=True`` the episode terminates when the centre is beyond the wall
+    clearance ``W_aisle/2 - W_robot/2`` (off in the paper's scenarios).
+
+    ## Info
+
+    At reset and every step: ``k``, ``t``, ``e_lat``, ``e_lon``, ``e_psi``, ``violation``
+    (``|e_lat| > d_safe``), ``cost`` (safety-gymnasium convention: ``1.0`` on violation, else
+    ``0.0``), ``slack`` (``max(0, |e_lat| - d_safe)``, m), ``collision``, ``state`` (global X),
+    ``reference`` (X_ref), ``torque`` (applied, N·m; zeros at reset), ``stage_cost``.
+
+    ## Arguments
+
+    ``gym.make("CorridorTracking-v0", scenario="recovery_line", **kwargs)``
+
+    * ``scenario``: one of ``nominal_line``, ``nominal_circle``, ``recovery_line``,
+      ``recovery_circle``, ``hardware_line``, ``hardware_circle``.
+    * ``path``: a :class:`~corridor_env.paths.ReferencePath` replacing the scenario's path.
+    * ``horizon``: number of preview steps (default 20, the paper's N_p).
+    * ``obs_frame``: ``"global"`` or ``"robot"``.
+    * ``heading_reference``: ``"chord"`` (default, [2.6]) or ``"tangent"`` ([3.3]) heading for
+      the tracking errors.
+    * ``parameter_set``: ``"simulation"`` or ``"hardware"`` weights for the reward
+      (default: the scenario's).
+    * ``reward_scale``: factor on the stage cost (default 1e-3).
+    * ``terminate_on_collision``: end the episode on a wall collision of the centre.
+    * ``initial_error_range``: ``(max |e_lat,0|, max |e_psi,0|)`` for seeded uniform draws.
+    * ``render_mode``: ``"rgb_array"`` or ``"human"``.
+    * Overrides: any :class:`~corridor_env.params.RobotParams` field (``mass``, ``torque_limit``,
+      ...), any parameter of the scenario's path (``speed``, ``angle``, ``radius``,
+      ``angular_rate``, ...), ``initial_lateral_error``, ``initial_heading_error``, ``n_samples``.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
+
+    def __init__(
+        self,
+        scenario: str = "recovery_line",
+        *,
+        path: ReferencePath | None = None,
+        horizon: int = 20,
+        obs_frame: str = "global",
+        heading_reference: str = "chord",
+        parameter_set: str | None = None,
+        reward_scale: float = 1e-3,
+        terminate_on_collision: bool = False,
+        initial_error_range: tuple[float, float] | None = None,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        base: Scenario = get_scenario(scenario)
+        if not isinstance(horizon, (int, np.integer)) or isinstance(horizon, bool) or horizon < 1:
+            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+        if obs_frame not in OBS_FRAMES:
+            raise ValueError(f"obs_frame must be one of {OBS_FRAMES}, got {obs_frame!r}")
+        if heading_reference not in HEADING_REFERENCES:
+            raise ValueError(
+                f"heading_reference must be one of {HEADING_REFERENCES}, got {heading_reference!r}")
+        if not math.isfinite(reward_scale) or reward_scale <= 0:
+            raise ValueError(f"reward_scale must be positive and finite, got {reward_scale!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
+                             f"got {render_mode!r}")
+
+        robot_kw = {k: overrides.pop(k) for k in list(overrides) if k in ROBOT_PARAM_NAMES}
+        scen_kw = {k: overrides.pop(k) for k in list(overrides) if k in _SCENARIO_OVERRIDES}
+        if path is None:
+            path_names = path_parameter_names(base.make_path())
+            path_kw = {k: overrides.pop(k) for k in list(overrides) if k in path_names}
+            path = base.make_path(**path_kw)
+        elif not isinstance(path, ReferencePath):
+            raise ValueError(f"path must be a ReferencePath, got {type(path).__name__}")
+        else:
+            path_kw = {k: overrides.pop(k) for k in list(overrides)
+                       if k in path_parameter_names(path)}
+            if path_kw:
+                path = path.replace(**path_kw)
+        if overrides:
+            raise ValueError(f"unknown keyword argument(s) {sorted(overrides)}; valid overrides are "
+                             f"robot parameters {list(ROBOT_PARAM_NAMES)}, path parameters, and "
+                             f"{list(_SCENARIO_OVERRIDES)}")
+
+        self.scenario: Scenario = base
+        self.params: RobotParams = RobotParams(**{**base.robot_overrides, **robot_kw})
+        self.path: ReferencePath = path
+        self.horizon: int = int(horizon)
+        self.obs_frame: str = obs_frame
+        self.heading_reference: str = heading_reference
+        self.parameter_set: ParameterSet = get_parameter_set(parameter_set or base.parameter_set)
+        self.reward_scale: float = float(reward_scale)
+        self.terminate_on_collision: bool = bool(terminate_on_collision)
+        self.n_samples: int = int(scen_kw.get("n_samples", base.n_samples))
+        if self.n_samples < 2:
+            raise ValueError(f"n_samples must be at least 2, got {self.n_samples}")
+        self.initial_lateral_error: float = _finite("initial_lateral_error",
+                                                    scen_kw.get("initial_lateral_error",
+                                                                base.initial_lateral_error))
+        self.initial_heading_error: float = _finite("initial_heading_error",
+                                                    scen_kw.get("initial_heading_error",
+                                                                base.initial_heading_error))
+        if initial_error_range is not None:
+            lat, psi = (_finite("initial_error_range", v) for v in initial_error_range)
+            if lat < 0 or psi < 0:
+                raise ValueError(f"initial_error_range must be non-negative, got {initial_error_range}")
+            initial_error_range = (lat, psi)
+        self.initial_error_range: tuple[float, float] | None = initial_error_range
+        self.render_mode = render_mode
+
+        weights = self.parameter_set.weights
+        self._Q = weights.Q
+        self._R = weights.R
+        self._penalty = self.parameter_set.penalty("improved")
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        header = GLOBAL_HEADER if obs_frame == "global" else ROBOT_HEADER
+        self._header_len = len(header)
+        obs_dim = len(header) + (self.horizon + 1) * len(PREVIEW_COLUMNS)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float32)
+
+        self._ref_states = np.zeros((0, 5))
+        self._ref_torques = np.zeros((0, 2))
+        self._ref_heading = np.zeros(0)
+        self._ensure_reference(self.n_samples + self.horizon + 1)
+        self._X = np.zeros(5)
+        self._k = 0
+        self._renderer: Any = None
+
+    # ------------------------------------------------------------------ reference
+    def _ensure_reference(self, n: int) -> None:
+        """Cache reference samples 0..n-1 (and the error heading for 0..n-2)."""
+        if len(self._ref_states) >= n:
+            return
+        n = max(n, 2 * len(self._ref_states))
+        states, torques = self.path.preview(0, n + 1, self.params)
+        if self.heading_reference == "chord":
+            d = np.diff(states[:, :2], axis=0)
+            heading = np.arctan2(d[:, 1], d[:, 0])
+        else:
+            heading = states[:-1, 2]
+        self._ref_states, self._ref_torques, self._ref_heading = states[:-1], torques[:-1], heading
+        self._ref_rows = np.concatenate([states[:-1], torques[:-1]], axis=1)
+
+    def reference_window(self, k: int | None = None, n: int | None = None
+                         ) -> tuple[np.ndarray, np.ndarray]:
+        """Global reference states (n, 5) and torques (n, 2) from sample ``k`` (default: now)."""
+        k = self._k if k is None else k
+        n = self.horizon + 1 if n is None else n
+        self._ensure_reference(k + n + 1)
+        return self._ref_states[k:k + n].copy(), self._ref_torques[k:k + n].copy()
+
+    @property
+    def state(self) -> np.ndarray:
+        """Current global state X = [x, y, theta, v, omega] (a copy)."""
+        return self._X.copy()
+
+    @property
+    def k(self) -> int:
+        """Current sample index."""
+        return self._k
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - set(_RESET_OPTIONS)
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: {_RESET_OPTIONS}")
+        e_lat0, e_psi0 = self.initial_lateral_error, self.initial_heading_error
+        if self.initial_error_range is not None:
+            lat, psi = self.initial_error_range
+            e_lat0 = float(self.np_random.uniform(-lat, lat))
+            e_psi0 = float(self.np_random.uniform(-psi, psi))
+        if "initial_lateral_error" in options:
+            e_lat0 = _finite("initial_lateral_error", options["initial_lateral_error"])
+        if "initial_heading_error" in options:
+            e_psi0 = _finite("initial_heading_error", options["initial_heading_error"])
+        ref = self._ref_states[0]
+        normal_heading = ref[2]
+        self._X = np.array([
+            ref[0] - e_lat0 * math.sin(normal_heading),
+            ref[1] + e_lat0 * math.cos(normal_heading),
+            ref[2] + e_psi0,
+            ref[3],
+            ref[4],
+        ])
+        self._k = 0
+        self._torque = np.zeros(2)
+        info = self._info(self._errors(), stage_cost=0.0)
+        if self.render_mode == "human":
+            self.render()
+        return self._obs(info), info
+
+    def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (2,):
+            a = a.reshape(-1) if a.size == 2 else a
+            if a.shape != (2,):
+                raise ValueError(f"action must have shape (2,), got {np.shape(action)}")
+        if not (math.isfinite(a[0]) and math.isfinite(a[1])):
+            raise ValueError(f"action must be finite, got {action!r}")
+        tau = np.clip(a, -1.0, 1.0) * self.params.torque_limit
+        X_next = self._plant_step(self._X, tau)
+        tau_ref = self._ref_torques[self._k]
+        self._X = X_next
+        self._k += 1
+        self._ensure_reference(self._k + self.horizon + 2)
+        self._torque = tau
+        errors = self._errors()
+        ref = self._ref_states[self._k]
+        dX = X_next - ref
+        dtau = tau - tau_ref
+        S = abs(errors[0]) - self.params.d_safe
+        stage = (quadratic(dX.tolist(), self._Q) + quadratic(dtau.tolist(), self._R)
+                 + (self._penalty(S) if S > 0.0 else 0.0))
+        info = self._info(errors, stage_cost=stage)
+        terminated = bool(self.terminate_on_collision and info["collision"])
+        truncated = self._k >= self.n_samples - 1
+        if self.render_mode == "human":
+            self.render()
+        return self._obs(info), -self.reward_scale * stage, terminated, truncated, info
+
+    def _plant_step(self, X: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Advance the plant one period (the nominal model; override for plant effects)."""
+        return dynamics.step(X, tau, self.params)
+
+    # ------------------------------------------------------------------ helpers
+    def _errors(self) -> tuple[float, float, float]:
+        ref = self._ref_states[self._k]
+        X = self._X
+        return tracking_errors_scalar(X[0], X[1], X[2], ref[0], ref[1],
+                                      self._ref_heading[self._k])
+
+    def _info(self, errors: tuple[float, float, float], stage_cost: float) -> dict[str, Any]:
+        e_lat, e_lon, e_psi = errors
+        over = abs(e_lat) - self.params.d_safe
+        return {
+            "k": self._k,
+            "t": self._k * self.params.dt,
+            "e_lat": e_lat,
+            "e_lon": e_lon,
+            "e_psi": e_psi,
+            "violation": over > 0.0,
+            "cost": 1.0 if over > 0.0 else 0.0,
+            "slack": over if over > 0.0 else 0.0,
+            "collision": abs(e_lat) > self.params.wall_clearance,
+            "state": self._X.copy(),
+            "reference": self._ref_states[self._k].copy(),
+            "torque": self._torque.copy(),
+            "stage_cost": float(stage_cost),
+        }
+
+    def _obs(self, info: dict[str, Any]) -> np.ndarray:
+        X = self._X
+        k = self._k
+        rows = self._ref_rows[k:k + self.horizon + 1].copy()
+        rows[:, 0] -= X[0]
+        rows[:, 1] -= X[1]
+        rows[:, 2] -= X[2]
+        if self.obs_frame == "global":
+            header = [wrap_angle_scalar(X[2]), X[3], X[4], info["e_lat"], info["e_lon"], info["e_psi"]]
+        else:
+            c, s = math.cos(X[2]), math.sin(X[2])
+            dx, dy = rows[:, 0].copy(), rows[:, 1].copy()
+            rows[:, 0] = c * dx + s * dy
+            rows[:, 1] = -s * dx + c * dy
+            rows[:, 2] = np.pi - np.mod(np.pi - rows[:, 2], 2.0 * np.pi)
+            rows[:, 5:] /= self.params.torque_limit
+            header = [c, s, X[3], X[4], info["e_lat"], info["e_lon"], info["e_psi"]]
+        obs = np.empty(self.observation_space.shape, dtype=np.float32)
+        obs[:self._header_len] = header
+        obs[self._header_len:] = rows.ravel()
+        return obs
+
+    # ------------------------------------------------------------------ rendering
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode to gym.make")
+            return None
+        if self._renderer is None:
+            from corridor_env.render import CorridorRenderer
+
+            self._renderer = CorridorRenderer(self, human=self.render_mode == "human")
+        return self._renderer.draw()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def _finite(name: str, value: Any) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a finite number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return v

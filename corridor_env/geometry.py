@@ -1,0 +1,76 @@
+"""Tracking-error geometry of SPEC §2, written once for numpy and CasADi.
+
+Reference heading for the errors [2.6] is the chord between consecutive reference samples by
+default (``heading_reference="chord"``); ``"tangent"`` uses the analytic path tangent [3.3]
+instead. On a circle the two differ by omega*T_s/2.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+HEADING_REFERENCES = ("chord", "tangent")
+
+
+def lateral_error(dx: Any, dy: Any, heading: Any, cos: Callable = np.cos,
+                  sin: Callable = np.sin) -> Any:
+    """e_lat [2.7] = -(x - x_ref) sin(theta_ref) + (y - y_ref) cos(theta_ref); left is positive.
+
+    ``dx = x - x_ref``, ``dy = y - y_ref``. Works on floats, arrays and CasADi symbols.
+    """
+    return -dx * sin(heading) + dy * cos(heading)
+
+
+def longitudinal_error(dx: Any, dy: Any, heading: Any, cos: Callable = np.cos,
+                       sin: Callable = np.sin) -> Any:
+    """e_lon = (x - x_ref) cos(theta_ref) + (y - y_ref) sin(theta_ref); ahead is positive."""
+    return dx * cos(heading) + dy * sin(heading)
+
+
+def wrap_angle(angle: Any) -> Any:
+    """Wrap an angle (scalar or array) into (-pi, pi]."""
+    wrapped = np.pi - np.mod(np.pi - np.asarray(angle, dtype=np.float64), 2.0 * np.pi)
+    return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
+
+
+def chord_headings(xy: np.ndarray) -> np.ndarray:
+    """theta_ref,i = atan2(y_{i+1} - y_i, x_{i+1} - x_i) for an (n, 2) array; returns (n - 1,)."""
+    d = np.diff(np.asarray(xy, dtype=np.float64), axis=0)
+    return np.arctan2(d[:, 1], d[:, 0])
+
+
+def tracking_errors(state: np.ndarray, ref_xy: np.ndarray, heading: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(e_lat, e_lon, e_psi) for states (..., >=3), reference points (..., 2), reference headings."""
+    state = np.asarray(state, dtype=np.float64)
+    ref_xy = np.asarray(ref_xy, dtype=np.float64)
+    dx = state[..., 0] - ref_xy[..., 0]
+    dy = state[..., 1] - ref_xy[..., 1]
+    e_lat = lateral_error(dx, dy, heading)
+    e_lon = longitudinal_error(dx, dy, heading)
+    e_psi = wrap_angle(state[..., 2] - heading)
+    return e_lat, e_lon, e_psi
+
+
+def tracking_errors_scalar(x: float, y: float, theta: float, x_ref: float, y_ref: float,
+                           heading: float) -> tuple[float, float, float]:
+    """Fast scalar version of :func:`tracking_errors` (same formulas, plain floats)."""
+    dx = x - x_ref
+    dy = y - y_ref
+    c = math.cos(heading)
+    s = math.sin(heading)
+    return -dx * s + dy * c, dx * c + dy * s, wrap_angle_scalar(theta - heading)
+
+
+def wrap_angle_scalar(angle: float) -> float:
+    """Fast scalar :func:`wrap_angle` into (-pi, pi]."""
+    wrapped = math.pi - math.fmod(math.pi - angle, 2.0 * math.pi)
+    if wrapped > math.pi:
+        wrapped -= 2.0 * math.pi
+    elif wrapped <= -math.pi:
+        wrapped += 2.0 * math.pi
+    return wrapped

@@ -1,0 +1,90 @@
+"""Episode metrics of SPEC §6, computed in one place.
+
+Over the episode's N_s samples (the initial state included):
+
+* ``latP95`` / ``latMax``: 95th percentile (numpy's default linear interpolation) / max of |e_lat|, m;
+* ``lonP95`` / ``lonMax``: the same for |e_lon|, m;
+* ``psiP95`` / ``psiMax``: the same for |e_psi|, rad;
+* ``viol_pct``: ``100 / N_s * #{k : |e_lat,k| > d_safe}``;
+* ``t_ms``: mean per-step solve time, ms (None when no time was recorded);
+* ``recovery_s``: the time of the first sample with ``|e_lat| <= d_safe`` (0 when the episode
+  starts inside the corridor, None when it never gets back in).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+METRIC_KEYS: tuple[str, ...] = (
+    "latP95", "latMax", "lonP95", "lonMax", "psiP95", "psiMax", "viol_pct", "t_ms", "recovery_s",
+)
+
+
+def _abs_array(name: str, values: Sequence[float] | np.ndarray) -> np.ndarray:
+    arr = np.abs(np.asarray(values, dtype=np.float64).reshape(-1))
+    if arr.size == 0:
+        raise ValueError(f"{name} must not be empty")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite")
+    return arr
+
+
+def recovery_time(e_lat: Sequence[float] | np.ndarray, d_safe: float, dt: float) -> float | None:
+    """Time of the first sample with |e_lat| <= d_safe; None if there is none."""
+    inside = np.flatnonzero(_abs_array("e_lat", e_lat) <= d_safe)
+    return float(inside[0] * dt) if inside.size else None
+
+
+def compute_metrics(
+    e_lat: Sequence[float] | np.ndarray,
+    e_lon: Sequence[float] | np.ndarray,
+    e_psi: Sequence[float] | np.ndarray,
+    d_safe: float,
+    dt: float,
+    solve_times_s: Sequence[float] | np.ndarray | None = None,
+) -> dict[str, float | None]:
+    """The SPEC §6 metrics of one episode from its error series (one entry per sample)."""
+    if not np.isfinite(d_safe) or d_safe <= 0:
+        raise ValueError(f"d_safe must be positive, got {d_safe!r}")
+    if not np.isfinite(dt) or dt <= 0:
+        raise ValueError(f"dt must be positive, got {dt!r}")
+    lat = _abs_array("e_lat", e_lat)
+    lon = _abs_array("e_lon", e_lon)
+    psi = _abs_array("e_psi", e_psi)
+    if not lat.size == lon.size == psi.size:
+        raise ValueError(f"e_lat, e_lon, e_psi must have equal lengths, got "
+                         f"{lat.size}, {lon.size}, {psi.size}")
+    t_ms: float | None = None
+    if solve_times_s is not None and len(solve_times_s) > 0:
+        times = np.asarray(solve_times_s, dtype=np.float64)
+        if not np.all(np.isfinite(times)) or np.any(times < 0):
+            raise ValueError("solve_times_s must be finite and non-negative")
+        t_ms = float(1e3 * times.mean())
+    return {
+        "latP95": float(np.percentile(lat, 95)),
+        "latMax": float(lat.max()),
+        "lonP95": float(np.percentile(lon, 95)),
+        "lonMax": float(lon.max()),
+        "psiP95": float(np.percentile(psi, 95)),
+        "psiMax": float(psi.max()),
+        "viol_pct": float(100.0 * np.count_nonzero(lat > d_safe) / lat.size),
+        "t_ms": t_ms,
+        "recovery_s": recovery_time(lat, d_safe, dt),
+    }
+
+
+def aggregate_metrics(runs: Sequence[dict[str, float | None]]) -> dict[str, dict[str, float | None]]:
+    """Mean and (population) std of each metric over runs; None where any run has None."""
+    if not runs:
+        raise ValueError("runs must not be empty")
+    out: dict[str, dict[str, float | None]] = {}
+    for key in runs[0]:
+        values = [r[key] for r in runs]
+        if any(v is None for v in values):
+            out[key] = {"mean": None, "std": None}
+        else:
+            arr = np.asarray(values, dtype=np.float64)
+            out[key] = {"mean": float(arr.mean()), "std": float(arr.std())}
+    return out
