@@ -1,0 +1,120 @@
+"""Frozen settings of the NMPC controllers (SPEC §4), built from an env and explicit overrides."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from controllers.solvers import SolverOptions
+from corridor_env.costs import SOFT_VARIANTS, VARIANTS, CostWeights, SlackPenalty
+from corridor_env.geometry import HEADING_REFERENCES
+from corridor_env.params import RobotParams
+
+SHOOTING = ("single", "multiple")
+#: Keyword overrides accepted by :func:`settings_from_env` / ``NMPCPolicy.from_env``.
+OVERRIDES = ("horizon", "Q", "R", "Q_T", "rho_base", "gamma", "lambda_lin", "shooting",
+             "max_iter", "tol")
+_PENALTY_FIELDS = ("rho_base", "gamma", "lambda_lin")
+
+
+@dataclass(frozen=True)
+class NMPCSettings:
+    """Everything that defines one NMPC controller; the NLP is built from this alone.
+
+    Attributes:
+        variant: one of ``standard``, ``hard``, ``soft_fixed``, ``soft_no_adaptive``, ``improved``.
+        params: the prediction model's robot parameters (the env's own).
+        weights: Q, R, Q_T of the cost [2.3].
+        penalty: slack penalty [2.11-2.13] for the soft variants, ``None`` for standard/hard.
+        horizon: N_p.
+        solver: solver name and options.
+        shooting: ``"single"`` (inputs and slacks are the decision variables, default) or
+            ``"multiple"`` (predicted states too, with the model as equality constraints).
+        corridor_heading: ``"chord"`` [2.6] (heading of reference samples i -> i+1) or
+            ``"tangent"`` (the reference heading theta_ref,i) for the corridor's e_lat,i.
+        fallback_penalty: penalty of the soft problem the ``hard`` variant solves when it is
+            infeasible (the parameter set's ``improved`` penalty); unused by other variants.
+        parameter_set: name of the paper parameter set the weights came from (for records).
+    """
+
+    variant: str
+    params: RobotParams
+    weights: CostWeights
+    penalty: SlackPenalty | None
+    horizon: int = 20
+    solver: SolverOptions = field(default_factory=SolverOptions)
+    shooting: str = "single"
+    corridor_heading: str = "chord"
+    fallback_penalty: SlackPenalty | None = None
+    parameter_set: str = "simulation"
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        if (self.penalty is None) == (self.variant in SOFT_VARIANTS):
+            raise ValueError(f"penalty must be given exactly for the soft variants {SOFT_VARIANTS}; "
+                             f"variant {self.variant!r} got penalty={self.penalty!r}")
+        if (not isinstance(self.horizon, int) or isinstance(self.horizon, bool)
+                or self.horizon < 2):
+            raise ValueError(f"horizon must be an integer >= 2, got {self.horizon!r}")
+        if self.shooting not in SHOOTING:
+            raise ValueError(f"shooting must be one of {SHOOTING}, got {self.shooting!r}")
+        if self.corridor_heading not in HEADING_REFERENCES:
+            raise ValueError(f"corridor_heading must be one of {HEADING_REFERENCES}, "
+                             f"got {self.corridor_heading!r}")
+
+    @property
+    def soft(self) -> bool:
+        """True for the slack-softened corridor variants."""
+        return self.variant in SOFT_VARIANTS
+
+    @property
+    def has_corridor(self) -> bool:
+        """True for every variant but ``standard``."""
+        return self.variant != "standard"
+
+    def replace(self, **changes: Any) -> NMPCSettings:
+        """A validated copy with some fields changed."""
+        return dataclasses.replace(self, **changes)
+
+
+def settings_from_env(env: Any, variant: str = "improved", solver: str = "sqp",
+                      **overrides: Any) -> NMPCSettings:
+    """Settings for ``variant`` from an env: its robot parameters, horizon, paper parameter set and
+    heading reference, with explicit overrides (names in :data:`OVERRIDES`)."""
+    base = env.unwrapped
+    if variant not in VARIANTS:
+        raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+    unknown = sorted(set(overrides) - set(OVERRIDES))
+    if unknown:
+        raise ValueError(f"unknown override(s) {unknown}; valid overrides: {list(OVERRIDES)}")
+    pset = base.parameter_set
+    penalty = pset.penalty(variant)
+    pen_kw = {k: overrides[k] for k in _PENALTY_FIELDS if k in overrides}
+    if pen_kw:
+        if penalty is None:
+            raise ValueError(f"override(s) {sorted(pen_kw)} apply to the soft variants only, "
+                             f"not to {variant!r}")
+        penalty = dataclasses.replace(penalty, **pen_kw)
+    w = pset.weights
+    weights = CostWeights(Q=overrides.get("Q", w.Q), R=overrides.get("R", w.R),
+                          Q_T=overrides.get("Q_T", w.Q_T))
+    horizon = overrides.get("horizon", base.horizon)
+    if (isinstance(horizon, int) and not isinstance(horizon, bool)
+            and not 2 <= horizon <= base.horizon):
+        raise ValueError(f"horizon must be between 2 and the env's preview horizon {base.horizon}, "
+                         f"got {horizon!r}")
+    solver_kw = {k: overrides[k] for k in ("max_iter", "tol") if k in overrides}
+    return NMPCSettings(
+        variant=variant,
+        params=base.params,
+        weights=weights,
+        penalty=penalty,
+        horizon=horizon,
+        solver=SolverOptions(name=solver, **solver_kw),
+        shooting=overrides.get("shooting", "single"),
+        corridor_heading=getattr(base, "heading_reference", "chord"),
+        fallback_penalty=pset.penalty("improved"),
+        parameter_set=pset.name,
+    )

@@ -1,0 +1,71 @@
+"""NLP solver choices for the NMPC controllers: names, paper settings and quiet CasADi options."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+#: ``sqp``: CasADi ``sqpmethod`` with its bundled active-set QP solver ``qrqp`` (default, fastest
+#: here, reaches the IPOPT optimum, see ``scripts/bench_solvers.py``). ``ipopt``: the paper's solver
+#: (MUMPS, 500 iterations, tolerance 1e-6).
+SOLVERS: tuple[str, ...] = ("sqp", "ipopt")
+_PLUGINS = {"sqp": "sqpmethod", "ipopt": "ipopt"}
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Solver name and its iteration limit and tolerance.
+
+    ``tol`` is IPOPT's ``tol`` and sqpmethod's ``tol_pr``/``tol_du``. ``max_iter`` defaults to the
+    paper's 500 for IPOPT and to 100 SQP iterations (warm-started solves take 1-5).
+    """
+
+    name: str = "sqp"
+    max_iter: int | None = None
+    tol: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if self.name not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS}, got {self.name!r}")
+        if self.max_iter is None:
+            object.__setattr__(self, "max_iter", 500 if self.name == "ipopt" else 100)
+        if (not isinstance(self.max_iter, int) or isinstance(self.max_iter, bool)
+                or self.max_iter < 1):
+            raise ValueError(f"max_iter must be a positive integer, got {self.max_iter!r}")
+        if not isinstance(self.tol, (int, float)) or not math.isfinite(self.tol) or self.tol <= 0:
+            raise ValueError(f"tol must be positive and finite, got {self.tol!r}")
+
+    @property
+    def plugin(self) -> str:
+        """The CasADi ``nlpsol`` plugin name."""
+        return _PLUGINS[self.name]
+
+    def casadi_options(self) -> dict[str, Any]:
+        """``nlpsol`` options: expanded SX, no output on stdout, no exception on failure."""
+        common: dict[str, Any] = {"expand": True, "print_time": False, "error_on_fail": False}
+        if self.name == "ipopt":
+            return {
+                **common,
+                "ipopt": {
+                    "linear_solver": "mumps",
+                    "max_iter": self.max_iter,
+                    "tol": self.tol,
+                    "print_level": 0,
+                    "sb": "yes",
+                    # The paper warm-starts every controller: primal and dual initial point.
+                    "warm_start_init_point": "yes",
+                },
+            }
+        return {
+            **common,
+            "qpsol": "qrqp",
+            "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
+                              "error_on_fail": False},
+            "print_header": False,
+            "print_iteration": False,
+            "print_status": False,
+            "max_iter": self.max_iter,
+            "tol_pr": self.tol,
+            "tol_du": self.tol,
+        }
