@@ -226,6 +226,8 @@ class CorridorTrackingEnv(gym.Env):
         self._X = np.zeros(5)
         self._k = 0
         self._renderer: Any = None
+        self._obs_buf = np.empty((len(PREVIEW_COLUMNS), self.horizon + 1))
+        self._obs_tmp = np.empty((2, self.horizon + 1))
 
     # ------------------------------------------------------------------ reference
     def _ensure_reference(self, n: int) -> None:
@@ -241,6 +243,16 @@ class CorridorTrackingEnv(gym.Env):
             heading = states[:-1, 2]
         self._ref_states, self._ref_torques, self._ref_heading = states[:-1], torques[:-1], heading
         self._ref_rows = np.concatenate([states[:-1], torques[:-1]], axis=1)
+        # Plain-float copies for the per-step scalar arithmetic (same values, faster indexing).
+        self._ref_list = self._ref_rows.tolist()
+        self._ref_heading_list = heading.tolist()
+        # Preview rows as the observation shows them before the state is subtracted (robot
+        # frame: torques already divided by the torque limit), stored column-major (7, n) so
+        # that the per-step ufuncs run on contiguous rows.
+        obs_rows = self._ref_rows.copy()
+        if self.obs_frame == "robot":
+            obs_rows[:, 5:] /= self.params.torque_limit
+        self._obs_rows_t = np.ascontiguousarray(obs_rows.T)
 
     def reference_window(self, k: int | None = None, n: int | None = None
                          ) -> tuple[np.ndarray, np.ndarray]:
@@ -294,26 +306,33 @@ class CorridorTrackingEnv(gym.Env):
         return self._obs(info), info
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        # Plain-float arithmetic where numpy would only add call overhead on 2- and 5-vectors
+        # (the same operations as np.clip / array subtraction, so the same values).
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (2,):
             a = a.reshape(-1) if a.size == 2 else a
             if a.shape != (2,):
                 raise ValueError(f"action must have shape (2,), got {np.shape(action)}")
-        if not (math.isfinite(a[0]) and math.isfinite(a[1])):
+        a0, a1 = a.tolist()
+        if not (math.isfinite(a0) and math.isfinite(a1)):
             raise ValueError(f"action must be finite, got {action!r}")
-        tau = np.clip(a, -1.0, 1.0) * self.params.torque_limit
+        lim = self.params.torque_limit
+        t0 = min(max(a0, -1.0), 1.0) * lim
+        t1 = min(max(a1, -1.0), 1.0) * lim
+        tau = np.array((t0, t1))
         X_next = self._plant_step(self._X, tau)
-        tau_ref = self._ref_torques[self._k]
+        tau_ref = self._ref_list[self._k]  # row: x, y, theta, v, omega, tau_r, tau_l
         self._X = X_next
         self._k += 1
-        self._ensure_reference(self._k + self.horizon + 2)
+        if len(self._ref_states) < self._k + self.horizon + 2:
+            self._ensure_reference(self._k + self.horizon + 2)
         self._torque = tau
         errors = self._errors()
-        ref = self._ref_states[self._k]
-        dX = X_next - ref
-        dtau = tau - tau_ref
+        ref = self._ref_list[self._k]
+        dX = [xi - ri for xi, ri in zip(X_next.tolist(), ref[:5], strict=True)]
+        dtau = (t0 - tau_ref[5], t1 - tau_ref[6])
         S = abs(errors[0]) - self.params.d_safe
-        stage = (quadratic(dX.tolist(), self._Q) + quadratic(dtau.tolist(), self._R)
+        stage = (quadratic(dX, self._Q) + quadratic(dtau, self._R)
                  + (self._penalty(S) if S > 0.0 else 0.0))
         info = self._info(errors, stage_cost=stage)
         terminated = bool(self.terminate_on_collision and info["collision"])
@@ -328,10 +347,9 @@ class CorridorTrackingEnv(gym.Env):
 
     # ------------------------------------------------------------------ helpers
     def _errors(self) -> tuple[float, float, float]:
-        ref = self._ref_states[self._k]
-        X = self._X
-        return tracking_errors_scalar(X[0], X[1], X[2], ref[0], ref[1],
-                                      self._ref_heading[self._k])
+        ref = self._ref_list[self._k]
+        x, y, th = self._X.tolist()[:3]
+        return tracking_errors_scalar(x, y, th, ref[0], ref[1], self._ref_heading_list[self._k])
 
     def _info(self, errors: tuple[float, float, float], stage_cost: float) -> dict[str, Any]:
         e_lat, e_lon, e_psi = errors
@@ -353,25 +371,36 @@ class CorridorTrackingEnv(gym.Env):
         }
 
     def _obs(self, info: dict[str, Any]) -> np.ndarray:
-        X = self._X
-        k = self._k
-        rows = self._ref_rows[k:k + self.horizon + 1].copy()
-        rows[:, 0] -= X[0]
-        rows[:, 1] -= X[1]
-        rows[:, 2] -= X[2]
-        if self.obs_frame == "global":
-            header = [wrap_angle_scalar(X[2]), X[3], X[4], info["e_lat"], info["e_lon"], info["e_psi"]]
-        else:
-            c, s = math.cos(X[2]), math.sin(X[2])
-            dx, dy = rows[:, 0].copy(), rows[:, 1].copy()
-            rows[:, 0] = c * dx + s * dy
-            rows[:, 1] = -s * dx + c * dy
-            rows[:, 2] = np.pi - np.mod(np.pi - rows[:, 2], 2.0 * np.pi)
-            rows[:, 5:] /= self.params.torque_limit
-            header = [c, s, X[3], X[4], info["e_lat"], info["e_lon"], info["e_psi"]]
+        # Preallocated float64 work buffers, column-major, and in-place ufuncs on contiguous
+        # rows: the same arithmetic as the straightforward row-wise version, without per-step
+        # temporaries (tests pin the layout).
+        x, y, th, v, w = self._X.tolist()
+        n = self.horizon + 1
+        buf = self._obs_buf  # (7, n): one row per preview column
+        buf[:] = self._obs_rows_t[:, self._k:self._k + n]
+        dx, dy, dth = buf[0], buf[1], buf[2]
+        dx -= x
+        dy -= y
+        dth -= th
         obs = np.empty(self.observation_space.shape, dtype=np.float32)
-        obs[:self._header_len] = header
-        obs[self._header_len:] = rows.ravel()
+        if self.obs_frame == "global":
+            obs[:self._header_len] = (wrap_angle_scalar(th), v, w, info["e_lat"], info["e_lon"],
+                                      info["e_psi"])
+        else:
+            c, s = math.cos(th), math.sin(th)
+            t0, t1 = self._obs_tmp
+            np.multiply(dx, c, out=t0)
+            np.multiply(dy, s, out=t1)
+            t0 += t1                                  # c dx + s dy
+            np.multiply(dx, -s, out=t1)
+            dy *= c
+            dy += t1                                  # -s dx + c dy
+            dx[:] = t0
+            np.subtract(np.pi, dth, out=dth)          # wrap into (-pi, pi]
+            np.mod(dth, 2.0 * np.pi, out=dth)
+            np.subtract(np.pi, dth, out=dth)
+            obs[:self._header_len] = (c, s, v, w, info["e_lat"], info["e_lon"], info["e_psi"])
+        obs[self._header_len:].reshape(n, len(PREVIEW_COLUMNS))[:] = buf.T
         return obs
 
     # ------------------------------------------------------------------ rendering
