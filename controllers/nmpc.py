@@ -157,8 +157,17 @@ class NLPProblem:
         self.solver = ca.nlpsol(f"nmpc_{s.variant}", s.solver.plugin,
                                 {"x": w, "p": P, "f": J, "g": g}, s.solver.casadi_options())
         self.lateral = ca.Function("e_lat", [w, P], [ca.vertcat(*e_lat)])
-        self.lateral.expand()
-        self._zeros_g = np.zeros(self.n_g)
+        # One call per step: solve, then max |e_lat,i| of the solution, all outputs in one vector
+        # (bounds are constants of the wrapper) -- keeps DM conversions out of the Python loop.
+        x0 = ca.MX.sym("x0", self.n_w)
+        Pm = ca.MX.sym("P", self.n_p)
+        lam_x0 = ca.MX.sym("lam_x0", self.n_w)
+        lam_g0 = ca.MX.sym("lam_g0", self.n_g)
+        sol = self.solver(x0=x0, p=Pm, lbx=self.lbw, ubx=self.ubw, lbg=self.lbg, ubg=self.ubg,
+                          lam_x0=lam_x0, lam_g0=lam_g0)
+        e_max = ca.mmax(ca.fabs(self.lateral(sol["x"], Pm)))
+        self.step = ca.Function("nmpc_step", [x0, Pm, lam_x0, lam_g0],
+                                [ca.vertcat(sol["x"], sol["lam_x"], sol["lam_g"], e_max)])
 
     def initial_guess(self, P: np.ndarray) -> np.ndarray:
         """Cold start: the clipped feed-forward torques, zero slack, their state rollout."""
@@ -204,6 +213,7 @@ class _Result:
     w: np.ndarray | None
     solve_time_s: float
     iterations: int
+    slack_max: float = math.nan
 
 
 class NMPCPolicy:
@@ -327,7 +337,7 @@ class NMPCPolicy:
             res = self._solve(prob, P, mem, "main")
         if res.success:
             return res.w[:ACTION_DIM].copy(), self._info(res.status, True, res, res.solve_time_s,
-                                                         res.iterations, self._slack(prob, res.w, P),
+                                                         res.iterations, res.slack_max,
                                                          None)
         # ---- fallback chain (documented in the module docstring)
         if self.settings.variant == "hard":
@@ -336,7 +346,7 @@ class NMPCPolicy:
             if fres.success:
                 return fres.w[:ACTION_DIM].copy(), self._info(
                     res.status, False, res, res.solve_time_s + fres.solve_time_s,
-                    res.iterations + fres.iterations, self._slack(fb, fres.w, P), "soft")
+                    res.iterations + fres.iterations, fres.slack_max, "soft")
         warm = mem.get("main")
         if warm is not None and warm.ok and np.all(np.isfinite(warm.w[:ACTION_DIM])):
             tau, source = warm.w[:ACTION_DIM].copy(), "previous_plan"
@@ -362,20 +372,22 @@ class NMPCPolicy:
                     x0[o + j::STATE_DIM] -= delta[j]
         t0 = time.perf_counter()
         try:
-            out = prob.solver(x0, P, prob.lbw, prob.ubw, prob.lbg, prob.ubg, lam_x0, lam_g0)
+            out = prob.step(x0, P, lam_x0, lam_g0).full().ravel()
             elapsed = time.perf_counter() - t0
-            stats = prob.solver.stats()
+            stats = prob.step.stats()
         except Exception as exc:  # noqa: BLE001 - never raise mid-episode
             logger.warning("NMPC solver raised %s", exc)
             mem.pop(key, None)
-            return _Result(f"exception: {exc}", False, None, time.perf_counter() - t0, 0)
-        w = out[0].full().ravel()
+            return _Result(f"exception: {exc}", False, None, time.perf_counter() - t0, 0, math.nan)
+        n_w, n_g = prob.n_w, prob.n_g
+        w = out[:n_w]
         status = str(stats.get("return_status", "unknown"))
-        success = bool(stats.get("success", False)) and bool(np.all(np.isfinite(w)))
+        success = bool(stats.get("success", False)) and bool(np.all(np.isfinite(out)))
         iters = int(stats.get("iter_count", 0))
+        slack_max = max(0.0, float(out[-1]) - self.settings.params.d_safe)
         if success:
-            lam_w = out[3].full().ravel()
-            lam_g = out[4].full().ravel()
+            lam_w = out[n_w:2 * n_w]
+            lam_g = out[2 * n_w:2 * n_w + n_g]
             mem[key] = _Warm(w[prob.shift_w], lam_w[prob.shift_w], lam_g[prob.shift_g],
                              P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), True)
         elif warm is not None:
@@ -386,11 +398,7 @@ class NMPCPolicy:
             if prob.state_offset is not None:
                 mem[key].w[prob.state_offset:] = x0[prob.state_offset:][prob.shift_w[
                     prob.state_offset:] - prob.state_offset]
-        return _Result(status, success, w, elapsed, iters)
-
-    def _slack(self, prob: NLPProblem, w: np.ndarray, P: np.ndarray) -> float:
-        e = prob.lateral(w, P).full().ravel()
-        return max(0.0, float(np.max(np.abs(e))) - self.settings.params.d_safe)
+        return _Result(status, success, w, elapsed, iters, slack_max)
 
     @staticmethod
     def _info(status: str, success: bool, res: _Result | None, solve_time_s: float,

@@ -29,8 +29,10 @@ class NMPCSettings:
         penalty: slack penalty [2.11-2.13] for the soft variants, ``None`` for standard/hard.
         horizon: N_p.
         solver: solver name and options.
-        shooting: ``"single"`` (inputs and slacks are the decision variables, default) or
-            ``"multiple"`` (predicted states too, with the model as equality constraints).
+        shooting: ``"multiple"`` (default: inputs, slacks and predicted states are the decision
+            variables, the model is an equality constraint; the sparse QPs make sqpmethod/qrqp
+            faster on the soft variants) or ``"single"`` (inputs and slacks only, states
+            eliminated). Both solve the same problem; ``scripts/bench_solvers.py`` measures them.
         corridor_heading: ``"chord"`` [2.6] (heading of reference samples i -> i+1) or
             ``"tangent"`` (the reference heading theta_ref,i) for the corridor's e_lat,i.
         fallback_penalty: penalty of the soft problem the ``hard`` variant solves when it is
@@ -44,7 +46,7 @@ class NMPCSettings:
     penalty: SlackPenalty | None
     horizon: int = 20
     solver: SolverOptions = field(default_factory=SolverOptions)
-    shooting: str = "single"
+    shooting: str = "multiple"
     corridor_heading: str = "chord"
     fallback_penalty: SlackPenalty | None = None
     parameter_set: str = "simulation"
@@ -113,7 +115,7 @@ def settings_from_env(env: Any, variant: str = "improved", solver: str = "sqp",
         penalty=penalty,
         horizon=horizon,
         solver=SolverOptions(name=solver, **solver_kw),
-        shooting=overrides.get("shooting", "single"),
+        shooting=overrides.get("shooting", "multiple"),
         corridor_heading=getattr(base, "heading_reference", "chord"),
         fallback_penalty=pset.penalty("improved"),
         parameter_set=pset.name,
