@@ -191,9 +191,11 @@ class CorridorTrackingEnv(gym.Env):
         self.parameter_set: ParameterSet = get_parameter_set(parameter_set or base.parameter_set)
         self.reward_scale: float = float(reward_scale)
         self.terminate_on_collision: bool = bool(terminate_on_collision)
-        self.n_samples: int = int(scen_kw.get("n_samples", base.n_samples))
-        if self.n_samples < 2:
-            raise ValueError(f"n_samples must be at least 2, got {self.n_samples}")
+        n_samples = scen_kw.get("n_samples", base.n_samples)
+        if (isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer))
+                or n_samples < 2):
+            raise ValueError(f"n_samples must be an integer of at least 2, got {n_samples!r}")
+        self.n_samples: int = int(n_samples)
         self.initial_lateral_error: float = _finite("initial_lateral_error",
                                                     scen_kw.get("initial_lateral_error",
                                                                 base.initial_lateral_error))
@@ -201,6 +203,9 @@ class CorridorTrackingEnv(gym.Env):
                                                     scen_kw.get("initial_heading_error",
                                                                 base.initial_heading_error))
         if initial_error_range is not None:
+            if np.shape(initial_error_range) != (2,):
+                raise ValueError("initial_error_range must be a pair (max |e_lat,0|, max |e_psi,0|), "
+                                 f"got {initial_error_range!r}")
             lat, psi = (_finite("initial_error_range", v) for v in initial_error_range)
             if lat < 0 or psi < 0:
                 raise ValueError(f"initial_error_range must be non-negative, got {initial_error_range}")
@@ -275,11 +280,13 @@ class CorridorTrackingEnv(gym.Env):
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=seed)
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
         options = dict(options or {})
         unknown = set(options) - set(_RESET_OPTIONS)
         if unknown:
             raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: {_RESET_OPTIONS}")
+        super().reset(seed=seed)
         e_lat0, e_psi0 = self.initial_lateral_error, self.initial_heading_error
         if self.initial_error_range is not None:
             lat, psi = self.initial_error_range

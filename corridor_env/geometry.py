@@ -34,6 +34,8 @@ def longitudinal_error(dx: Any, dy: Any, heading: Any, cos: Callable = np.cos,
 def wrap_angle(angle: Any) -> Any:
     """Wrap an angle (scalar or array) into (-pi, pi]."""
     wrapped = np.pi - np.mod(np.pi - np.asarray(angle, dtype=np.float64), 2.0 * np.pi)
+    # np.mod rounds a tiny negative argument up to 2*pi, which would give -pi: map it to pi.
+    wrapped = np.where(wrapped <= -np.pi, wrapped + 2.0 * np.pi, wrapped)
     return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
 
 
