@@ -1,0 +1,157 @@
+"""Classic baseline: Kanayama et al. (1990) kinematic tracking law + inverse-dynamics velocity loop.
+
+Outer loop (Kanayama, Kimura, Miyazaki, Noguchi, "A stable tracking control method for an
+autonomous mobile robot", ICRA 1990): with the reference posture error in the robot frame
+
+    x_e = cos θ (x_r − x) + sin θ (y_r − y),  y_e = −sin θ (x_r − x) + cos θ (y_r − y),  θ_e = θ_r − θ,
+
+the velocity commands are
+
+    v_c = v_r cos θ_e + K_x x_e,          ω_c = ω_r + v_r (K_y y_e + K_θ sin θ_e).
+
+Gains, two documented choices (``gains=``), neither tuned on any result:
+
+* ``"kanayama1990"`` (default): the paper's simulation values K_x = 10 1/s, K_y = 64 1/m²,
+  K_θ = 16 1/m (critical damping of the linearised lateral loop, K_y = K_θ²/4). On this robot
+  (200 kg, 59.33 kg·m², ±50 N·m) they demand far more yaw acceleration than the torque limit gives
+  (peak ω̇ demand ≈ 64 rad/s² for a 0.1 m offset vs ω̇_max = 2 L τ_max/(I r) ≈ 6.7 rad/s²); the
+  saturated loop then limit-cycles on the line scenarios. Reported as such, not hidden.
+* ``"torque_limited"``: Kanayama's structure and critical-damping rule (K_θ = 2 √K_y, K_x as
+  published) with the lateral natural frequency ω_n = v_r √K_y set from the actuator limit: the
+  linearised critically damped lateral response from an offset e_0 needs a peak yaw acceleration
+  2 ω_n³ e_0 / v_r, and ω_n is the largest value with that ≤ ω̇_max for e_0 = the wall clearance
+  W_aisle/2 − W_robot/2 (the largest offset inside the aisle). So
+  ω_n = (ω̇_max v_r / (2 e_0))^(1/3), K_y = ω_n²/v_r², K_θ = 2 ω_n/v_r, recomputed every step
+  from v_r (floored at 0.05 m/s).
+
+Inner loop: the accelerations that reach the commanded velocities in ``inner_time_constant``
+seconds (default T_s: deadbeat on the discrete model [1.19], the one choice with no free gain)
+plus the reference feed-forward acceleration, turned into wheel torques by the inverse dynamics
+[1.16] and saturated at the torque limit:
+
+    v̇_d = v̇_r + (v_c − v)/T_i,   ω̇_d = ω̇_r + (ω_c − ω)/T_i,   τ = sat(inverse_dynamics(v̇_d, ω̇_d)).
+
+Both wheel torques are scaled by the same factor on saturation, so the ratio of the linear and
+angular demand is kept. The controller acts on the observation alone (``obs_frame="global"``):
+the header gives θ, v, ω and preview rows 0 and 1 give the reference relative to the robot.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from corridor_env.dynamics import inverse_dynamics
+from corridor_env.env import GLOBAL_HEADER, PREVIEW_COLUMNS
+from corridor_env.params import RobotParams
+
+#: Kanayama et al. (1990) gains: K_x [1/s], K_y [1/m²], K_θ [1/m].
+KANAYAMA_GAINS = {"k_x": 10.0, "k_y": 64.0, "k_theta": 16.0}
+GAIN_RULES = ("kanayama1990", "torque_limited")
+_MIN_SPEED = 0.05
+
+_H = len(GLOBAL_HEADER)
+_C = len(PREVIEW_COLUMNS)
+
+
+class KanayamaPolicy:
+    """Kanayama kinematic tracking + inverse-dynamics inner loop, with SB3's ``predict`` API."""
+
+    def __init__(self, params: RobotParams, horizon: int, *, k_x: float = KANAYAMA_GAINS["k_x"],
+                 k_y: float = KANAYAMA_GAINS["k_y"], k_theta: float = KANAYAMA_GAINS["k_theta"],
+                 gains: str = "kanayama1990", inner_time_constant: float | None = None) -> None:
+        if gains not in GAIN_RULES:
+            raise ValueError(f"gains must be one of {GAIN_RULES}, got {gains!r}")
+        for name, value in (("k_x", k_x), ("k_y", k_y), ("k_theta", k_theta)):
+            if not math.isfinite(value) or value < 0.0:
+                raise ValueError(f"{name} must be finite and non-negative, got {value!r}")
+        if not isinstance(horizon, (int, np.integer)) or horizon < 1:
+            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+        t_i = params.dt if inner_time_constant is None else float(inner_time_constant)
+        if not math.isfinite(t_i) or t_i <= 0.0:
+            raise ValueError(f"inner_time_constant must be positive, got {inner_time_constant!r}")
+        self.params = params
+        self.horizon = int(horizon)
+        self.k_x, self.k_y, self.k_theta = float(k_x), float(k_y), float(k_theta)
+        self.gains = gains
+        self.yaw_accel_max = 2.0 * params.half_track * params.torque_limit / (params.inertia
+                                                                               * params.wheel_radius)
+        self.inner_time_constant = t_i
+        self.obs_dim = _H + (self.horizon + 1) * _C
+        self.last_info: dict[str, Any] | list[dict[str, Any]] = {}
+
+    @classmethod
+    def from_env(cls, env: Any, **overrides: Any) -> KanayamaPolicy:
+        """Build from a ``CorridorTracking-v0`` env (its robot parameters and preview length)."""
+        base = env.unwrapped
+        if getattr(base, "obs_frame", "global") != "global":
+            raise ValueError(f"env must use obs_frame='global', got {base.obs_frame!r}")
+        return cls(base.params, base.horizon, **overrides)
+
+    def reset(self) -> None:
+        """Stateless controller: nothing to reset."""
+        self.last_info = {}
+
+    def lateral_gains(self, v_r: float) -> tuple[float, float]:
+        """(K_y, K_θ) at reference speed ``v_r`` under the gain rule."""
+        if self.gains == "kanayama1990":
+            return self.k_y, self.k_theta
+        vr = max(abs(v_r), _MIN_SPEED)
+        w_n = (self.yaw_accel_max * vr / (2.0 * self.params.wall_clearance)) ** (1.0 / 3.0)
+        return w_n**2 / vr**2, 2.0 * w_n / vr
+
+    def commands(self, obs: np.ndarray) -> tuple[float, float]:
+        """Kanayama velocity commands (v_c, ω_c) for one global-frame observation."""
+        theta = float(obs[0])
+        dx, dy, dth, v_r, w_r = (float(x) for x in obs[_H:_H + 5])
+        c, s = math.cos(theta), math.sin(theta)
+        x_e = c * dx + s * dy
+        y_e = -s * dx + c * dy
+        k_y, k_theta = self.lateral_gains(v_r)
+        v_c = v_r * math.cos(dth) + self.k_x * x_e
+        w_c = w_r + v_r * (k_y * y_e + k_theta * math.sin(dth))
+        return v_c, w_c
+
+    def _torque(self, obs: np.ndarray) -> tuple[np.ndarray, bool]:
+        v, w = float(obs[1]), float(obs[2])
+        v_c, w_c = self.commands(obs)
+        row0, row1 = obs[_H:_H + _C], obs[_H + _C:_H + 2 * _C]
+        dt = self.params.dt
+        v_dot_r = (float(row1[3]) - float(row0[3])) / dt
+        w_dot_r = (float(row1[4]) - float(row0[4])) / dt
+        tau = inverse_dynamics(v_dot_r + (v_c - v) / self.inner_time_constant,
+                               w_dot_r + (w_c - w) / self.inner_time_constant, self.params)
+        peak = float(np.max(np.abs(tau)))
+        limit = self.params.torque_limit
+        saturated = peak > limit
+        if saturated:
+            tau = tau * (limit / peak)
+        return tau / limit, saturated
+
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """Normalised wheel torques for one observation (dim,) or a batch (n, dim)."""
+        obs = np.asarray(observation, dtype=np.float64)
+        single = obs.ndim == 1
+        batch = obs.reshape(1, -1) if single else obs
+        if batch.ndim != 2 or batch.shape[1] != self.obs_dim:
+            raise ValueError(f"observation must have shape ({self.obs_dim},) or (n, {self.obs_dim}), "
+                             f"got {obs.shape}")
+        actions = np.zeros((len(batch), 2), dtype=np.float32)
+        infos = []
+        for i, o in enumerate(batch):
+            t0 = time.perf_counter()
+            if np.all(np.isfinite(o[:_H + 2 * _C])):
+                a, sat = self._torque(o)
+                status = "saturated" if sat else "ok"
+            else:  # documented fallback: zero torque, never NaN
+                a, sat, status = np.zeros(2), False, "invalid_observation"
+            actions[i] = np.clip(a, -1.0, 1.0)
+            infos.append({"status": status, "success": status != "invalid_observation",
+                          "solve_time_s": time.perf_counter() - t0, "iterations": 0, "slack_max": None,
+                          "fallback": status == "invalid_observation", "saturated": sat})
+        self.last_info = infos[0] if single else infos
+        return (actions[0] if single else actions), state
