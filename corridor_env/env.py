@@ -11,9 +11,11 @@ from gymnasium import spaces
 
 from corridor_env import dynamics
 from corridor_env.costs import ParameterSet, get_parameter_set, quadratic
+from corridor_env.footprint import AisleClearance
 from corridor_env.geometry import HEADING_REFERENCES, tracking_errors_scalar, wrap_angle_scalar
 from corridor_env.params import ROBOT_PARAM_NAMES, RobotParams
 from corridor_env.paths import ReferencePath, path_parameter_names
+from corridor_env.plant import PLANT_EFFECT_NAMES, Plant, PlantEffects
 from corridor_env.scenarios import Scenario, get_scenario
 
 #: Entries of the observation header, before the preview rows (``obs_frame="global"``).
@@ -109,14 +111,35 @@ class CorridorTrackingEnv(gym.Env):
     At reset and every step: ``k``, ``t``, ``e_lat``, ``e_lon``, ``e_psi``, ``violation``
     (``|e_lat| > d_safe``), ``cost`` (safety-gymnasium convention: ``1.0`` on violation, else
     ``0.0``), ``slack`` (``max(0, |e_lat| - d_safe)``, m), ``collision``, ``state`` (global X),
-    ``reference`` (X_ref), ``torque`` (applied, N·m; zeros at reset), ``stage_cost``.
+    ``reference`` (X_ref), ``torque`` (applied, N·m; zeros at reset), ``stage_cost``,
+    ``applied_torque`` (the torque acting on the wheels after input delay, actuator lag and torque
+    disturbances, before friction; equal to ``torque`` on the nominal plant), ``wall_clearance``
+    (smallest distance from the ``robot_length`` x ``robot_width`` body to either aisle wall at
+    ``±W_aisle/2`` from the path, negative when through one; see :mod:`corridor_env.footprint`)
+    and ``body_collision`` (``wall_clearance < 0``).
+
+    ## Plant effects (mismatch; off by default)
+
+    The controllers keep the nominal model; the plant can differ (:mod:`corridor_env.plant`):
+    payload, rolling resistance and viscous friction, constant or random wheel-torque disturbances,
+    first-order actuator lag, input delay in samples, measurement noise on the observation only
+    (info, reward and metrics use the true state) and RK4 integration with sub-steps. Pass
+    ``plant_effects=PlantEffects(...)`` (or a dict) and/or the same-named keywords
+    (``payload_mass``, ``payload_inertia``, ``rolling_resistance``, ``viscous_friction``,
+    ``torque_bias_r``, ``torque_bias_l``, ``torque_noise_std``, ``actuator_lag``, ``input_delay``,
+    ``noise_position``, ``noise_heading``, ``noise_velocity``, ``noise_yaw_rate``, ``integrator``,
+    ``substeps``). A ``(low, high)`` range instead of a value is drawn per episode from
+    ``self.np_random`` at reset (domain randomisation); ``env.unwrapped.plant_values`` holds the
+    episode's draws. With every effect off the env is bit-identical to the nominal one.
 
     ## Arguments
 
     ``gym.make("CorridorTracking-v0", scenario="recovery_line", **kwargs)``
 
     * ``scenario``: one of ``nominal_line``, ``nominal_circle``, ``recovery_line``,
-      ``recovery_circle``, ``hardware_line``, ``hardware_circle``.
+      ``recovery_circle``, ``hardware_line``, ``hardware_circle``, or a curving aisle
+      ``s_curve``, ``aisle_turn``, ``lane_change``.
+    * ``plant_effects``: a :class:`~corridor_env.plant.PlantEffects` or a dict (see above).
     * ``path``: a :class:`~corridor_env.paths.ReferencePath` replacing the scenario's path.
     * ``horizon``: number of preview steps (default 20, the paper's N_p).
     * ``obs_frame``: ``"global"`` or ``"robot"``.
@@ -148,6 +171,7 @@ class CorridorTrackingEnv(gym.Env):
         terminate_on_collision: bool = False,
         initial_error_range: tuple[float, float] | None = None,
         render_mode: str | None = None,
+        plant_effects: PlantEffects | dict[str, Any] | None = None,
         **overrides: Any,
     ) -> None:
         base: Scenario = get_scenario(scenario)
@@ -177,14 +201,19 @@ class CorridorTrackingEnv(gym.Env):
                        if k in path_parameter_names(path)}
             if path_kw:
                 path = path.replace(**path_kw)
+        plant_kw = {k: overrides.pop(k) for k in list(overrides) if k in PLANT_EFFECT_NAMES}
         if overrides:
             raise ValueError(f"unknown keyword argument(s) {sorted(overrides)}; valid overrides are "
-                             f"robot parameters {list(ROBOT_PARAM_NAMES)}, path parameters, and "
-                             f"{list(_SCENARIO_OVERRIDES)}")
+                             f"robot parameters {list(ROBOT_PARAM_NAMES)}, path parameters, "
+                             f"{list(_SCENARIO_OVERRIDES)} and plant effects {list(PLANT_EFFECT_NAMES)}")
 
         self.scenario: Scenario = base
         self.params: RobotParams = RobotParams(**{**base.robot_overrides, **robot_kw})
         self.path: ReferencePath = path
+        self.plant_effects: PlantEffects = PlantEffects.from_any(plant_effects, **plant_kw)
+        self.plant: Plant = Plant(self.plant_effects, self.params)
+        self.plant_values: dict[str, Any] = dict(self.plant.values)
+        self._aisle = AisleClearance(self.path, self.params)
         self.horizon: int = int(horizon)
         self.obs_frame: str = obs_frame
         self.heading_reference: str = heading_reference
@@ -307,6 +336,7 @@ class CorridorTrackingEnv(gym.Env):
         ])
         self._k = 0
         self._torque = np.zeros(2)
+        self.plant_values = self.plant.reset(self.np_random)
         info = self._info(self._errors(), stage_cost=0.0)
         if self.render_mode == "human":
             self.render()
@@ -349,7 +379,9 @@ class CorridorTrackingEnv(gym.Env):
         return self._obs(info), -self.reward_scale * stage, terminated, truncated, info
 
     def _plant_step(self, X: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """Advance the plant one period (the nominal model; override for plant effects)."""
+        """Advance the plant one period: the nominal model, or the plant with its effects."""
+        if self.plant.active:
+            return self.plant.step(X, tau)
         return dynamics.step(X, tau, self.params)
 
     # ------------------------------------------------------------------ helpers
@@ -361,6 +393,8 @@ class CorridorTrackingEnv(gym.Env):
     def _info(self, errors: tuple[float, float, float], stage_cost: float) -> dict[str, Any]:
         e_lat, e_lon, e_psi = errors
         over = abs(e_lat) - self.params.d_safe
+        clearance = self._aisle.clearance(self._X, self._k * self.params.dt,
+                                          self._ref_list[self._k][3], e_lon, e_lat)
         return {
             "k": self._k,
             "t": self._k * self.params.dt,
@@ -375,6 +409,9 @@ class CorridorTrackingEnv(gym.Env):
             "reference": self._ref_states[self._k].copy(),
             "torque": self._torque.copy(),
             "stage_cost": float(stage_cost),
+            "applied_torque": (self.plant.applied_torque if self.plant.active else self._torque).copy(),
+            "wall_clearance": clearance,
+            "body_collision": clearance < 0.0,
         }
 
     def _obs(self, info: dict[str, Any]) -> np.ndarray:
@@ -382,6 +419,12 @@ class CorridorTrackingEnv(gym.Env):
         # rows: the same arithmetic as the straightforward row-wise version, without per-step
         # temporaries (tests pin the layout).
         x, y, th, v, w = self._X.tolist()
+        e_lat, e_lon, e_psi = info["e_lat"], info["e_lon"], info["e_psi"]
+        if self.plant.noisy:  # measurement noise: the observation sees a noisy state
+            x, y, th, v, w = self.plant.measure(self._X).tolist()
+            ref = self._ref_list[self._k]
+            e_lat, e_lon, e_psi = tracking_errors_scalar(x, y, th, ref[0], ref[1],
+                                                         self._ref_heading_list[self._k])
         n = self.horizon + 1
         buf = self._obs_buf  # (7, n): one row per preview column
         buf[:] = self._obs_rows_t[:, self._k:self._k + n]
@@ -391,8 +434,7 @@ class CorridorTrackingEnv(gym.Env):
         dth -= th
         obs = np.empty(self.observation_space.shape, dtype=np.float32)
         if self.obs_frame == "global":
-            obs[:self._header_len] = (wrap_angle_scalar(th), v, w, info["e_lat"], info["e_lon"],
-                                      info["e_psi"])
+            obs[:self._header_len] = (wrap_angle_scalar(th), v, w, e_lat, e_lon, e_psi)
         else:
             c, s = math.cos(th), math.sin(th)
             t0, t1 = self._obs_tmp
@@ -406,7 +448,7 @@ class CorridorTrackingEnv(gym.Env):
             np.subtract(np.pi, dth, out=dth)          # wrap into (-pi, pi]
             np.mod(dth, 2.0 * np.pi, out=dth)
             np.subtract(np.pi, dth, out=dth)
-            obs[:self._header_len] = (c, s, v, w, info["e_lat"], info["e_lon"], info["e_psi"])
+            obs[:self._header_len] = (c, s, v, w, e_lat, e_lon, e_psi)
         obs[self._header_len:].reshape(n, len(PREVIEW_COLUMNS))[:] = buf.T
         return obs
 

@@ -183,3 +183,109 @@ def path_parameter_names(path: ReferencePath) -> tuple[str, ...]:
     if dataclasses.is_dataclass(path):
         return tuple(f.name for f in dataclasses.fields(path))
     return ()
+
+
+_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
+
+
+@dataclass(frozen=True)
+class CurvaturePath(ReferencePath):
+    """A curving aisle: piecewise-linear curvature in arc length, travelled at constant speed.
+
+    ``segments`` are ``(length, kappa_start, kappa_end)`` triples (m, 1/m; left turns positive):
+    equal curvatures give a straight (0) or an arc, unequal ones a clothoid. The heading is the
+    exact integral of the curvature (quadratic in s on each segment); the position integrates
+    ``(cos theta, sin theta)`` with 8-point Gauss-Legendre on sub-intervals of at most 5 cm,
+    which is exact to rounding. ``omega = v kappa(s)`` and ``omega_dot = v² dkappa/ds`` (the
+    feed-forward torque [1.16]); omega is continuous when consecutive segments share their end
+    curvatures. Before s = 0 and after the last segment the path continues straight.
+    """
+
+    segments: tuple[tuple[float, float, float], ...] = ((10.0, 0.0, 0.0),)
+    speed: float = 0.5
+    x0: float = 0.0
+    y0: float = 0.0
+    heading0: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_finite(self, "speed", "x0", "y0", "heading0")
+        if self.speed <= 0.0:
+            raise ValueError(f"speed must be positive, got {self.speed!r}")
+        try:
+            seg = np.asarray(self.segments, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError("segments must be (length, kappa_start, kappa_end) triples") from None
+        if seg.ndim != 2 or seg.shape[1] != 3 or seg.shape[0] < 1 or not np.all(np.isfinite(seg)):
+            raise ValueError("segments must be at least one finite (length, kappa_start, kappa_end) triple")
+        if np.any(seg[:, 0] <= 0.0):
+            raise ValueError("segments lengths must be positive")
+        object.__setattr__(self, "segments", tuple(tuple(r) for r in seg.tolist()))
+        # Knot table: s, theta, kappa, dkappa/ds, x, y at the start of each sub-interval.
+        s_k, th_k, ka_k, dk_k = [], [], [], []
+        s, th = 0.0, float(self.heading0)
+        for length, k0, k1 in seg.tolist():
+            n = max(1, math.ceil(length / 0.05))
+            dk = (k1 - k0) / length
+            for i in range(n):
+                ds = length * i / n
+                s_k.append(s + ds)
+                th_k.append(th + k0 * ds + 0.5 * dk * ds * ds)
+                ka_k.append(k0 + dk * ds)
+                dk_k.append(dk)
+            s += length
+            th += k0 * length + 0.5 * dk * length * length
+        knots = np.array([s_k, th_k, ka_k, dk_k]).T
+        ends = np.append(knots[1:, 0], s)
+        dx, dy = self._integrate(knots, ends - knots[:, 0])
+        xy = np.stack([self.x0 + np.concatenate([[0.0], np.cumsum(dx)]),
+                       self.y0 + np.concatenate([[0.0], np.cumsum(dy)])], axis=1)
+        object.__setattr__(self, "_knots", knots)
+        object.__setattr__(self, "_xy", xy)
+        object.__setattr__(self, "_end", (s, th))
+
+    @staticmethod
+    def _integrate(knots: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Integral of (cos, sin) theta over [s_k, s_k + delta] for each row of ``knots``."""
+        u = 0.5 * delta[:, None] * (1.0 + _GL_NODES[None, :])
+        th = knots[:, 1:2] + knots[:, 2:3] * u + 0.5 * knots[:, 3:4] * u * u
+        w = 0.5 * delta[:, None] * _GL_WEIGHTS[None, :]
+        return (w * np.cos(th)).sum(axis=1), (w * np.sin(th)).sum(axis=1)
+
+    @property
+    def length(self) -> float:
+        """Total arc length of the segments, m."""
+        return float(self._end[0])  # type: ignore[attr-defined]
+
+    def evaluate(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=np.float64).reshape(-1)
+        knots, xy = self._knots, self._xy  # type: ignore[attr-defined]
+        s_end, th_end = self._end  # type: ignore[attr-defined]
+        s = self.speed * t
+        out = np.zeros((t.size, 7))
+        out[:, 3] = self.speed
+        inside = (s >= 0.0) & (s <= s_end)
+        if np.any(inside):
+            si = s[inside]
+            k = np.clip(np.searchsorted(knots[:, 0], si, side="right") - 1, 0, len(knots) - 1)
+            kn = knots[k]
+            d = si - kn[:, 0]
+            dx, dy = self._integrate(kn, d)
+            out[inside, 0] = xy[k, 0] + dx
+            out[inside, 1] = xy[k, 1] + dy
+            out[inside, 2] = kn[:, 1] + kn[:, 2] * d + 0.5 * kn[:, 3] * d * d
+            out[inside, 4] = self.speed * (kn[:, 2] + kn[:, 3] * d)
+            out[inside, 6] = self.speed ** 2 * kn[:, 3]
+        before = s < 0.0
+        if np.any(before):
+            out[before, 0] = self.x0 + s[before] * math.cos(self.heading0)
+            out[before, 1] = self.y0 + s[before] * math.sin(self.heading0)
+            out[before, 2] = self.heading0
+        after = s > s_end
+        if np.any(after):
+            out[after, 0] = xy[-1, 0] + (s[after] - s_end) * math.cos(th_end)
+            out[after, 1] = xy[-1, 1] + (s[after] - s_end) * math.sin(th_end)
+            out[after, 2] = th_end
+        return out
+
+
+PATH_TYPES["curvature"] = CurvaturePath

@@ -67,6 +67,37 @@ SCENARIOS: Mapping[str, Scenario] = MappingProxyType({
     )
 })
 
+# ---------------------------------------------------------------------------- curving aisles
+# Beyond the paper (issue 5): aisles whose corridor follows a curving path (CurvaturePath,
+# clothoid transitions so omega_ref is continuous). Start inside the corridor (0.04 m, as the
+# nominal scenarios), simulation parameter set, ±50 N·m. Episode: the whole path, plus 1 s.
+
+
+def _aisle(name: str, segments: tuple[tuple[float, float, float], ...], speed: float,
+           description: str) -> Scenario:
+    length = sum(seg[0] for seg in segments)
+    n_samples = int(round(length / (speed * 0.05))) + 21
+    return Scenario(name, "curvature", {"segments": segments, "speed": speed}, 0.04, 0.0, n_samples,
+                    "simulation", ALL, description)
+
+
+_K_TURN = 1.0 / 2.0            # 90° turn, arc radius 2 m, 1 m clothoids (0.25 rad each)
+_ARC_TURN = (math.pi / 2 - 2 * 0.25) / _K_TURN
+_K_S = 1.0 / 3.0               # S-curve, radius 3 m, about ±48° heading swing
+_K_LANE = 0.25                 # lane change, 1.11 m sideways, minimum radius 4 m
+AISLE_SCENARIOS: tuple[Scenario, ...] = (
+    _aisle("s_curve", ((2.0, 0.0, 0.0), (1.0, 0.0, _K_S), (1.5, _K_S, _K_S), (2.0, _K_S, -_K_S),
+                       (1.5, -_K_S, -_K_S), (1.0, -_K_S, 0.0), (2.0, 0.0, 0.0)), 0.5,
+           "S-curve: straight, left arc R = 3 m, right arc R = 3 m, straight; clothoid transitions"),
+    _aisle("aisle_turn", ((3.0, 0.0, 0.0), (1.0, 0.0, _K_TURN), (_ARC_TURN, _K_TURN, _K_TURN),
+                          (1.0, _K_TURN, 0.0), (3.0, 0.0, 0.0)), 0.5,
+           "90° aisle turn: straight, clothoid, arc R = 2 m, clothoid, straight"),
+    _aisle("lane_change", ((2.0, 0.0, 0.0), (1.5, 0.0, _K_LANE), (1.5, _K_LANE, 0.0),
+                           (1.5, 0.0, -_K_LANE), (1.5, -_K_LANE, 0.0), (2.0, 0.0, 0.0)), 1.0,
+           "lane change of 1.11 m at 1 m/s: four clothoids between straights"),
+)
+SCENARIOS = MappingProxyType({**SCENARIOS, **{s.name: s for s in AISLE_SCENARIOS}})
+
 #: Multi-IC pairs (e_lat,0 in m, e_psi,0 in rad), SPEC §5.
 MULTI_IC_PAIRS: tuple[tuple[float, float], ...] = (
     (-0.10, -0.05), (-0.10, 0.05), (-0.08, 0.0), (-0.06, -0.05), (-0.06, 0.05),
