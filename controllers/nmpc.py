@@ -10,17 +10,21 @@ omega]`` and ``X_ref,i = [dx_i, dy_i, theta + dtheta_i, v_ref,i, omega_ref,i]``:
 translation invariant and 2*pi periodic in theta, so this is the problem of the global state
 (``NMPCPolicy.solve_global`` solves that one, for checks).
 
-Failure handling (never an exception, NaN or out-of-bounds action mid-episode):
+Failure handling (never an exception, NaN or out-of-bounds action mid-episode), in this order:
 
-* ``hard`` started outside the corridor (``|e_lat,0| > d_safe``; the i = 0 constraint involves only
-  the measured state, so no input can satisfy it) is detected before solving: status
-  ``"infeasible_initial_state"``, ``success`` False. Whenever the hard problem is infeasible or its
-  solver fails, the policy solves the soft problem with the parameter set's ``improved`` penalty
-  instead (``fallback_source="soft"``).
-* Any other failure (solver status not successful, exception, non-finite result): the previous
-  successful plan shifted one step (``"previous_plan"``), else the reference feed-forward torque
-  tau_ref,0 (``"feedforward"``), clipped to the torque bounds. A non-finite observation gives zero
-  torque (``"zero"``).
+* ``hard``: the corridor rows i = 0 and i = 1 are fixed by the measured state (X_0 is measured,
+  and the Euler step moves x, y with the measured v, theta), so no input can satisfy them if they
+  are violated. They are checked before solving: ``|e_lat,0| > d_safe`` gives status
+  ``"infeasible_initial_state"`` (the paper's N/A), ``|e_lat,1| > d_safe`` gives
+  ``"infeasible_first_prediction"``; ``success`` is False.
+* A default-solver (sqpmethod) failure is retried once on the same NLP with IPOPT from the same
+  warm start; if that succeeds the step counts as solved (``success`` True, ``fallback`` True,
+  ``fallback_source="ipopt"``).
+* ``hard`` infeasible or failed: the soft problem with the parameter set's ``improved`` penalty
+  is solved instead (``fallback_source="soft"``, ``success`` False).
+* Otherwise: the previous successful plan's input for this step (``"previous_plan"``), else the
+  reference feed-forward torque tau_ref,0 (``"feedforward"``), clipped to the torque bounds. A
+  non-finite observation gives zero torque (``"zero"``).
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ import casadi as ca
 import numpy as np
 
 from controllers.nmpc_settings import NMPCSettings, settings_from_env
+from controllers.solvers import SolverOptions
 from corridor_env.costs import quadratic
 from corridor_env.dynamics import ACTION_DIM, STATE_DIM, euler_step, step
 from corridor_env.geometry import lateral_error
@@ -157,6 +162,8 @@ class NLPProblem:
         self.solver = ca.nlpsol(f"nmpc_{s.variant}", s.solver.plugin,
                                 {"x": w, "p": P, "f": J, "g": g}, s.solver.casadi_options())
         self.lateral = ca.Function("e_lat", [w, P], [ca.vertcat(*e_lat)])
+        self.cost = ca.Function("J", [w, P], [J])
+        self.constraints = ca.Function("g", [w, P], [g])
         # One call per step: solve, then max |e_lat,i| of the solution, all outputs in one vector
         # (bounds are constants of the wrapper) -- keeps DM conversions out of the Python loop.
         x0 = ca.MX.sym("x0", self.n_w)
@@ -184,26 +191,33 @@ class NLPProblem:
                 w[o:o + STATE_DIM] = X
         return w
 
-    def e_lat0(self, P: np.ndarray) -> float:
-        """e_lat of the measured state (the i = 0 corridor row), as in the NLP."""
-        r0 = P[STATE_DIM:STATE_DIM + ROW]
-        if self.settings.corridor_heading == "chord":
-            r1 = P[STATE_DIM + ROW:STATE_DIM + 2 * ROW]
-            heading = math.atan2(r1[1] - r0[1], r1[0] - r0[0])
-        else:
-            heading = r0[2]
-        return float(lateral_error(P[0] - r0[0], P[1] - r0[1], heading, math.cos, math.sin))
+    def fixed_lateral_errors(self, P: np.ndarray) -> tuple[float, float]:
+        """e_lat,0 and e_lat,1 as in the NLP. Both are fixed by the measured state: X_0 is measured
+        and the Euler step moves x, y by the measured v, theta only, so no input changes them."""
+        p = self.settings.params
+        r = P[STATE_DIM:STATE_DIM + 3 * ROW].reshape(3, ROW)
+        x0, y0, th, v = P[0], P[1], P[2], P[3]
+        pts = ((x0, y0), (x0 + p.dt * v * math.cos(th), y0 + p.dt * v * math.sin(th)))
+        out = []
+        for i, (x, y) in enumerate(pts):
+            if self.settings.corridor_heading == "chord":
+                heading = math.atan2(r[i + 1, 1] - r[i, 1], r[i + 1, 0] - r[i, 0])
+            else:
+                heading = r[i, 2]
+            out.append(float(lateral_error(x - r[i, 0], y - r[i, 1], heading, math.cos, math.sin)))
+        return out[0], out[1]
 
 
 @dataclass
 class _Warm:
-    """Warm start of one problem for one env: shifted primal/dual guess and frame reference."""
+    """Warm start of one problem for one env: the shifted primal/dual guess, in the frame of the
+    solve that produced it (``ref1`` = x, y, theta of its reference sample 1)."""
 
     w: np.ndarray
     lam_w: np.ndarray
     lam_g: np.ndarray
-    ref1: np.ndarray  # x, y, theta of reference sample 1 in the frame of the solve
-    ok: bool
+    ref1: np.ndarray
+    ok: bool  # True if ``w`` comes from a successful solve
 
 
 @dataclass
@@ -211,6 +225,8 @@ class _Result:
     status: str
     success: bool
     w: np.ndarray | None
+    lam_w: np.ndarray | None
+    lam_g: np.ndarray | None
     solve_time_s: float
     iterations: int
     slack_max: float = math.nan
@@ -221,9 +237,11 @@ class NMPCPolicy:
 
     Build it with :meth:`from_env`. It acts from the observation alone (``obs_frame="global"``)
     and keeps one warm-start memory per env index of a batch. ``last_info`` after each
-    ``predict`` (a list for a batch) holds ``status``, ``success``, ``solve_time_s``,
-    ``iterations``, ``slack_max`` (largest predicted ``max(0, |e_lat,i| - d_safe)``, m),
-    ``fallback`` and ``fallback_source``.
+    ``predict`` (a list for a batch) holds ``status`` (the solver's word, or
+    ``infeasible_initial_state`` / ``infeasible_first_prediction`` for the hard variant),
+    ``success``, ``solve_time_s`` (wall time of the solver calls), ``iterations``, ``slack_max``
+    (largest predicted ``max(0, |e_lat,i| - d_safe)`` of the applied plan, m), ``fallback`` and
+    ``fallback_source`` (None, ``ipopt``, ``soft``, ``previous_plan``, ``feedforward``, ``zero``).
     """
 
     def __init__(self, settings: NMPCSettings, obs_horizon: int | None = None) -> None:
@@ -234,8 +252,9 @@ class NMPCPolicy:
                              f"({settings.horizon})")
         self.obs_dim = HEADER + (self.obs_horizon + 1) * ROW
         self.problem = NLPProblem(settings)
-        self._fallback_problem: NLPProblem | None = None
+        self._extra: dict[str, NLPProblem] = {}  # lazily built: "ipopt" retry, "soft" fallback
         self._memory: dict[int, dict[str, _Warm]] = {}
+        self._plans: dict[int, np.ndarray] = {}
         self._P = np.zeros(self.problem.n_p)
         self._n_ref = (settings.horizon + 1) * ROW
         self._limit = settings.params.torque_limit
@@ -255,13 +274,20 @@ class NMPCPolicy:
                              f"{getattr(base, 'obs_frame', None)!r}")
         return cls(settings_from_env(env, variant, solver, **overrides), obs_horizon=base.horizon)
 
+    @property
+    def variant(self) -> str:
+        """The variant's name."""
+        return self.settings.variant
+
     # ------------------------------------------------------------------ SB3 API
     def reset(self, index: int | None = None) -> None:
         """Forget the warm start of one env index (or of all)."""
         if index is None:
             self._memory.clear()
+            self._plans.clear()
         else:
             self._memory.pop(int(index), None)
+            self._plans.pop(int(index), None)
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
@@ -277,12 +303,12 @@ class NMPCPolicy:
         n = obs.shape[0]
         starts = None if episode_start is None else np.asarray(episode_start, dtype=bool).reshape(-1)
         if starts is not None and starts.size not in (1, n):
-            raise ValueError(f"episode_start must have {n} entries, got {starts.size}")
+            raise ValueError(f"episode_start must have 1 or {n} entries, got {starts.size}")
         actions = np.empty((n, ACTION_DIM), dtype=np.float32)
         infos = []
         for i in range(n):
             if starts is not None and starts[i if starts.size == n else 0]:
-                self._memory.pop(i, None)
+                self.reset(i)
             tau, info = self._act(obs[i], i)
             actions[i] = np.clip(tau / self._limit, -1.0, 1.0)
             infos.append(info)
@@ -294,9 +320,9 @@ class NMPCPolicy:
 
     def solve_global(self, state: np.ndarray, ref_states: np.ndarray, ref_torques: np.ndarray,
                      index: int = 0) -> tuple[np.ndarray, dict[str, Any]]:
-        """Solve from a global state and global reference window (rows 0..N_p); returns the
-        applied torque (N·m, unclipped by normalisation) and the info dict. Uses the warm start
-        memory of ``index`` like ``predict`` (for checks against the observation path)."""
+        """Solve from a global state and a global reference window (rows 0..N_p, e.g.
+        ``env.unwrapped.reference_window()``); returns the torque to apply (N·m) and the info
+        dict. Uses and updates the warm start of ``index`` like ``predict``."""
         N = self.settings.horizon
         P = np.empty(self.problem.n_p)
         P[:STATE_DIM] = state
@@ -304,6 +330,12 @@ class NMPCPolicy:
         rows[:, :STATE_DIM] = np.asarray(ref_states, dtype=np.float64)[:N + 1]
         rows[:, STATE_DIM:] = np.asarray(ref_torques, dtype=np.float64)[:N + 1]
         return self._solve_params(P, index)
+
+    def predicted_inputs(self, index: int = 0) -> np.ndarray | None:
+        """Torques tau_{k+i|k}, i = 0..N_p-1 (N·m, shape (N_p, 2)) of the last successful solve of
+        env ``index`` (None before the first one)."""
+        plan = self._plans.get(index)
+        return None if plan is None else plan.copy()
 
     # ------------------------------------------------------------------ internals
     def _act(self, obs: np.ndarray, index: int) -> tuple[np.ndarray, dict[str, Any]]:
@@ -315,94 +347,134 @@ class NMPCPolicy:
         P[STATE_DIM + 2::ROW] += obs[0]
         return self._solve_params(P, index)
 
-    def _fallback(self) -> NLPProblem:
-        if self._fallback_problem is None:
+    def _extra_problem(self, kind: str) -> NLPProblem:
+        if kind not in self._extra:
             s = self.settings
-            self._fallback_problem = NLPProblem(s.replace(variant="improved",
-                                                          penalty=s.fallback_penalty))
-        return self._fallback_problem
+            if kind == "ipopt":
+                changed = s.replace(solver=SolverOptions(name="ipopt"))
+            else:
+                changed = s.replace(variant="improved", penalty=s.fallback_penalty,
+                                    solver=SolverOptions(name=s.solver.name))
+            self._extra[kind] = NLPProblem(changed)
+        return self._extra[kind]
+
+    def _hard_status(self, P: np.ndarray) -> str | None:
+        """Pre-check of the hard corridor rows fixed by the measured state (i = 0 and 1)."""
+        e0, e1 = self.problem.fixed_lateral_errors(P)
+        d = self.settings.params.d_safe
+        if abs(e0) > d:
+            return "infeasible_initial_state"
+        if abs(e1) > d:
+            return "infeasible_first_prediction"
+        return None
 
     def _solve_params(self, P: np.ndarray, index: int) -> tuple[np.ndarray, dict[str, Any]]:
+        if not np.all(np.isfinite(P)):
+            return np.zeros(ACTION_DIM), self._info("invalid_observation", False, 0.0, 0, math.nan,
+                                                     "zero")
         mem = self._memory.setdefault(index, {})
         prob = self.problem
-        if not np.all(np.isfinite(P)):
-            return np.zeros(ACTION_DIM), self._info("invalid_observation", False, None, 0.0, 0,
-                                                     math.nan, "zero")
-        infeasible = (self.settings.variant == "hard"
-                      and abs(prob.e_lat0(P)) > self.settings.params.d_safe)
-        if infeasible:
-            res = _Result("infeasible_initial_state", False, None, 0.0, 0)
-            mem.pop("main", None)  # the hard plan is void once the state left the corridor
+        pre = self._hard_status(P) if self.settings.variant == "hard" else None
+        guess = self._guess(prob, P, mem.get("main"))
+        source = None
+        if pre is not None:
+            res = _Result(pre, False, None, None, None, 0.0, 0)
+            mem.pop("main", None)  # the hard plan is void: restart cold once feasible again
         else:
-            res = self._solve(prob, P, mem, "main")
+            res = self._solve(prob, P, guess)
+            if not res.success and self.settings.solver.name != "ipopt":
+                # Second chance on the same NLP with IPOPT (the paper's solver).
+                retry = self._solve(self._extra_problem("ipopt"), P, guess)
+                retry.status = f"{res.status}; ipopt: {retry.status}"
+                retry.solve_time_s += res.solve_time_s
+                retry.iterations += res.iterations
+                res, source = retry, "ipopt"
         if res.success:
-            return res.w[:ACTION_DIM].copy(), self._info(res.status, True, res, res.solve_time_s,
-                                                         res.iterations, res.slack_max,
-                                                         None)
+            self._store(prob, res, P, mem, "main", index)
+            return res.w[:ACTION_DIM].copy(), self._info(res.status, True, res.solve_time_s,
+                                                         res.iterations, res.slack_max, source)
+        if pre is None:
+            self._keep_shifted(prob, guess, P, mem, "main")
         # ---- fallback chain (documented in the module docstring)
+        elapsed, iters = res.solve_time_s, res.iterations
         if self.settings.variant == "hard":
-            fb = self._fallback()
-            fres = self._solve(fb, P, mem, "fallback")
+            fb = self._extra_problem("soft")
+            fguess = self._guess(fb, P, mem.get("fallback"))
+            fres = self._solve(fb, P, fguess)
+            elapsed += fres.solve_time_s
+            iters += fres.iterations
             if fres.success:
-                return fres.w[:ACTION_DIM].copy(), self._info(
-                    res.status, False, res, res.solve_time_s + fres.solve_time_s,
-                    res.iterations + fres.iterations, fres.slack_max, "soft")
-        warm = mem.get("main")
-        if warm is not None and warm.ok and np.all(np.isfinite(warm.w[:ACTION_DIM])):
-            tau, source = warm.w[:ACTION_DIM].copy(), "previous_plan"
+                self._store(fb, fres, P, mem, "fallback", None)
+                return fres.w[:ACTION_DIM].copy(), self._info(res.status, False, elapsed, iters,
+                                                              fres.slack_max, "soft")
+            self._keep_shifted(fb, fguess, P, mem, "fallback")
+        old = guess[0]
+        if pre is None and "main" in mem and mem["main"].ok and np.all(np.isfinite(old[:ACTION_DIM])):
+            tau, source = old[:ACTION_DIM].copy(), "previous_plan"
         else:
-            tau, source = P[STATE_DIM + STATE_DIM:STATE_DIM + ROW].copy(), "feedforward"
-        tau = np.clip(tau, -self._limit, self._limit)
-        return tau, self._info(res.status, False, res, res.solve_time_s, res.iterations,
-                               math.nan, source)
+            tau, source = P[2 * STATE_DIM:STATE_DIM + ROW].copy(), "feedforward"
+        tau = np.clip(np.nan_to_num(tau), -self._limit, self._limit)
+        return tau, self._info(res.status, False, elapsed, iters, math.nan, source)
 
-    def _solve(self, prob: NLPProblem, P: np.ndarray, mem: dict[str, _Warm], key: str) -> _Result:
-        warm = mem.get(key)
+    @staticmethod
+    def _guess(prob: NLPProblem, P: np.ndarray, warm: _Warm | None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Cold start, or the stored shifted solution moved into this solve's frame."""
         if warm is None:
-            x0, lam_x0, lam_g0 = prob.initial_guess(P), np.zeros(prob.n_w), np.zeros(prob.n_g)
-        else:
-            x0, lam_x0, lam_g0 = warm.w, warm.lam_w, warm.lam_g
-            if prob.state_offset is not None:
-                # Multiple shooting: move the predicted states into this solve's frame (the
-                # observation frame follows the robot) using reference sample k+1 in both frames.
-                delta = warm.ref1 - P[STATE_DIM:STATE_DIM + 3]
+            return prob.initial_guess(P), np.zeros(prob.n_w), np.zeros(prob.n_g)
+        x0 = warm.w
+        if prob.state_offset is not None:
+            # Multiple shooting: the observation frame follows the robot; move the predicted
+            # states by the offset of reference sample k+1 between the two frames.
+            delta = warm.ref1 - P[STATE_DIM:STATE_DIM + 3]
+            if np.any(delta != 0.0):
                 x0 = x0.copy()
                 o = prob.state_offset
                 for j in range(3):
                     x0[o + j::STATE_DIM] -= delta[j]
+        return x0, warm.lam_w, warm.lam_g
+
+    def _store(self, prob: NLPProblem, res: _Result, P: np.ndarray, mem: dict[str, _Warm],
+               key: str, index: int | None) -> None:
+        """Keep a successful solution, shifted one step along the time axis, as next warm start."""
+        assert res.w is not None and res.lam_w is not None and res.lam_g is not None
+        mem[key] = _Warm(res.w[prob.shift_w], res.lam_w[prob.shift_w], res.lam_g[prob.shift_g],
+                         P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), True)
+        if index is not None:
+            self._plans[index] = res.w[:ACTION_DIM * prob.N].reshape(prob.N, ACTION_DIM)
+
+    @staticmethod
+    def _keep_shifted(prob: NLPProblem, guess: tuple[np.ndarray, np.ndarray, np.ndarray],
+                      P: np.ndarray, mem: dict[str, _Warm], key: str) -> None:
+        """After a failure keep the previous plan, shifted once more, aligned in time."""
+        old = mem.get(key)
+        if old is not None:
+            x0, lam_w, lam_g = guess
+            mem[key] = _Warm(x0[prob.shift_w], lam_w[prob.shift_w], lam_g[prob.shift_g],
+                             P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), old.ok)
+
+    def _solve(self, prob: NLPProblem, P: np.ndarray,
+               guess: tuple[np.ndarray, np.ndarray, np.ndarray]) -> _Result:
+        """One solver call; never raises."""
         t0 = time.perf_counter()
         try:
-            out = prob.step(x0, P, lam_x0, lam_g0).full().ravel()
+            out = prob.step(guess[0], P, guess[1], guess[2]).full().ravel()
             elapsed = time.perf_counter() - t0
             stats = prob.step.stats()
         except Exception as exc:  # noqa: BLE001 - never raise mid-episode
             logger.warning("NMPC solver raised %s", exc)
-            mem.pop(key, None)
-            return _Result(f"exception: {exc}", False, None, time.perf_counter() - t0, 0, math.nan)
+            return _Result(f"exception: {exc}", False, None, None, None,
+                           time.perf_counter() - t0, 0)
         n_w, n_g = prob.n_w, prob.n_g
-        w = out[:n_w]
         status = str(stats.get("return_status", "unknown"))
         success = bool(stats.get("success", False)) and bool(np.all(np.isfinite(out)))
-        iters = int(stats.get("iter_count", 0))
-        slack_max = max(0.0, float(out[-1]) - self.settings.params.d_safe)
-        if success:
-            lam_w = out[n_w:2 * n_w]
-            lam_g = out[2 * n_w:2 * n_w + n_g]
-            mem[key] = _Warm(w[prob.shift_w], lam_w[prob.shift_w], lam_g[prob.shift_g],
-                             P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), True)
-        elif warm is not None:
-            # Keep the (older) plan aligned in time for the next step.
-            mem[key] = _Warm(warm.w[prob.shift_w], warm.lam_w[prob.shift_w],
-                             warm.lam_g[prob.shift_g], P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(),
-                             warm.ok)
-            if prob.state_offset is not None:
-                mem[key].w[prob.state_offset:] = x0[prob.state_offset:][prob.shift_w[
-                    prob.state_offset:] - prob.state_offset]
-        return _Result(status, success, w, elapsed, iters, slack_max)
+        return _Result(status, success, out[:n_w], out[n_w:2 * n_w], out[2 * n_w:2 * n_w + n_g],
+                       elapsed, int(stats.get("iter_count", 0)),
+                       max(0.0, float(out[-1]) - self.settings.params.d_safe))
 
     @staticmethod
-    def _info(status: str, success: bool, res: _Result | None, solve_time_s: float,
-              iterations: int, slack_max: float, fallback_source: str | None) -> dict[str, Any]:
+    def _info(status: str, success: bool, solve_time_s: float, iterations: int,
+              slack_max: float, fallback_source: str | None) -> dict[str, Any]:
         return {
             "status": status,
             "success": success,
