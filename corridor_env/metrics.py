@@ -9,6 +9,13 @@ Over the episode's N_s samples (the initial state included):
 * ``t_ms``: mean per-step solve time, ms (None when no time was recorded);
 * ``recovery_s``: the time of the first sample with ``|e_lat| <= d_safe`` (0 when the episode
   starts inside the corridor, None when it never gets back in).
+
+Body metrics (beyond the paper, when the env's ``wall_clearance`` series is given; keys
+``BODY_METRIC_KEYS``):
+
+* ``clearance_min``: the smallest distance between the rectangular body and either aisle wall
+  over the episode, m (negative: the body went through a wall by that much);
+* ``body_collision_pct``: ``100 / N_s * #{k : wall_clearance_k < 0}``.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ import numpy as np
 METRIC_KEYS: tuple[str, ...] = (
     "latP95", "latMax", "lonP95", "lonMax", "psiP95", "psiMax", "viol_pct", "t_ms", "recovery_s",
 )
+BODY_METRIC_KEYS: tuple[str, ...] = ("clearance_min", "body_collision_pct")
 
 
 def _abs_array(name: str, values: Sequence[float] | np.ndarray) -> np.ndarray:
@@ -44,8 +52,10 @@ def compute_metrics(
     d_safe: float,
     dt: float,
     solve_times_s: Sequence[float] | np.ndarray | None = None,
+    wall_clearance: Sequence[float] | np.ndarray | None = None,
 ) -> dict[str, float | None]:
-    """The SPEC §6 metrics of one episode from its error series (one entry per sample)."""
+    """The SPEC §6 metrics of one episode from its error series (one entry per sample); with
+    ``wall_clearance`` (one entry per sample) also the body metrics ``BODY_METRIC_KEYS``."""
     if not np.isfinite(d_safe) or d_safe <= 0:
         raise ValueError(f"d_safe must be positive, got {d_safe!r}")
     if not np.isfinite(dt) or dt <= 0:
@@ -62,7 +72,7 @@ def compute_metrics(
         if not np.all(np.isfinite(times)) or np.any(times < 0):
             raise ValueError("solve_times_s must be finite and non-negative")
         t_ms = float(1e3 * times.mean())
-    return {
+    out: dict[str, float | None] = {
         "latP95": float(np.percentile(lat, 95)),
         "latMax": float(lat.max()),
         "lonP95": float(np.percentile(lon, 95)),
@@ -73,6 +83,14 @@ def compute_metrics(
         "t_ms": t_ms,
         "recovery_s": recovery_time(lat, d_safe, dt),
     }
+    if wall_clearance is not None:
+        clearance = np.asarray(wall_clearance, dtype=np.float64).reshape(-1)
+        if clearance.size != lat.size or not np.all(np.isfinite(clearance)):
+            raise ValueError(f"wall_clearance must be finite with one entry per sample ({lat.size}), "
+                             f"got {clearance.size}")
+        out["clearance_min"] = float(clearance.min())
+        out["body_collision_pct"] = float(100.0 * np.count_nonzero(clearance < 0.0) / clearance.size)
+    return out
 
 
 def aggregate_metrics(runs: Sequence[dict[str, float | None]]) -> dict[str, dict[str, float | None]]:

@@ -35,6 +35,7 @@ class EpisodeLog:
     predict_time_s: np.ndarray
     policy_info: list[dict[str, Any]] = field(default_factory=list)
     terminated: bool = False
+    wall_clearance: np.ndarray | None = None
 
     def solve_times_s(self) -> np.ndarray:
         """Per-step solve times: the policy's ``solve_time_s`` where it reports one, else the
@@ -102,7 +103,9 @@ def run_episode(
         predict_time_s=np.array(times),
         policy_info=pinfo if len(pinfo) == len(actions) else [],
         terminated=bool(terminated),
+        wall_clearance=(np.array([i["wall_clearance"] for i in infos])
+                        if all("wall_clearance" in i for i in infos) else None),
     )
     metrics = compute_metrics(log.e_lat, log.e_lon, log.e_psi, params.d_safe, params.dt,
-                              log.solve_times_s())
+                              log.solve_times_s(), wall_clearance=log.wall_clearance)
     return EpisodeResult(log=log, metrics=metrics)

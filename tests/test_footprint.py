@@ -1,0 +1,136 @@
+"""Body-footprint geometry: wall clearance against hand-computed poses, the metrics, the runner."""
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import corridor_env  # noqa: F401
+from corridor_env.env import CorridorTrackingEnv
+from corridor_env.footprint import (
+    AisleClearance,
+    aisle_offset,
+    body_points,
+    circle_wall_clearance,
+    polyline_signed_distance,
+    straight_wall_clearance,
+)
+from corridor_env.geometry import lateral_error
+from corridor_env.metrics import BODY_METRIC_KEYS, compute_metrics
+from corridor_env.params import RobotParams
+from corridor_env.paths import CirclePath, CurvaturePath, LinePath
+
+P = RobotParams()  # 1.2 m long, 1.0 m wide, aisle 1.2 m: walls at ±0.6 m
+
+
+def test_corners_of_a_rotated_body():
+    pts = body_points(1.0, 2.0, math.pi / 2, 1.2, 1.0, math.cos, math.sin)
+    # heading +y: front-left corner is at (x - 0.5, y + 0.6)
+    assert np.allclose(pts, [(0.5, 2.6), (1.5, 2.6), (1.5, 1.4), (0.5, 1.4)])
+
+
+@pytest.mark.parametrize("e_lat, e_psi, expected", [
+    (0.0, 0.0, 0.6 - 0.5),                                            # aligned, centred: 0.10 m
+    (0.05, 0.0, 0.6 - 0.55),                                          # at d_safe: the margin is left
+    (-0.08, 0.0, 0.6 - 0.58),
+    (0.05, 0.1, 0.6 - (0.05 + 0.6 * math.sin(0.1) + 0.5 * math.cos(0.1))),   # through the wall
+    (0.0, -0.2, 0.6 - (0.6 * math.sin(0.2) + 0.5 * math.cos(0.2))),
+])
+@pytest.mark.parametrize("angle", [0.0, math.pi / 4])
+def test_straight_aisle_clearance_hand_computed(e_lat, e_psi, expected, angle):
+    env = CorridorTrackingEnv("recovery_line", angle=angle)
+    _, info = env.reset(options={"initial_lateral_error": e_lat, "initial_heading_error": e_psi})
+    assert info["wall_clearance"] == pytest.approx(expected, abs=1e-12)
+    assert info["body_collision"] == (expected < 0)
+    ref = info["reference"]
+    assert straight_wall_clearance(info["state"], ref[:2], ref[2], P) == pytest.approx(expected, abs=1e-12)
+
+
+def test_centre_inside_corridor_but_body_through_wall():
+    env = CorridorTrackingEnv("recovery_line")
+    _, info = env.reset(options={"initial_lateral_error": 0.04, "initial_heading_error": 0.12})
+    assert not info["violation"] and not info["collision"]
+    assert info["body_collision"] and info["wall_clearance"] < 0
+
+
+def test_circular_aisle_clearance_hand_computed():
+    R = 2.0
+    c = CirclePath(radius=R, angular_rate=0.2)
+    ev = c.evaluate(np.array([3.0]))[0]
+    n = np.array([-math.sin(ev[2]), math.cos(ev[2])])   # left normal: towards the centre
+    on_path = np.array([ev[0], ev[1], ev[2], 0.4, 0.2])
+    # aligned on the path: the outer corners reach sqrt((R + 0.5)^2 + 0.6^2)
+    assert circle_wall_clearance(on_path, (0, 0), R, P) == pytest.approx(R + 0.6 - math.hypot(R + 0.5, 0.6))
+    # 0.08 m towards the centre: the inner edge's midpoint (not a corner) is nearest the inner wall
+    inward = on_path.copy()
+    inward[:2] += 0.08 * n
+    assert circle_wall_clearance(inward, (0, 0), R, P) == pytest.approx((R - 0.08 - 0.5) - (R - 0.6))
+    # the general tube on a curvature-parameterised arc agrees with the closed form
+    arc = CurvaturePath(segments=((20.0, 1 / R, 1 / R),), speed=0.4, x0=R, y0=0.0, heading0=math.pi / 2)
+    tube = AisleClearance(arc, P)
+    for X in (on_path, inward):
+        e_lat = float(lateral_error(X[0] - ev[0], X[1] - ev[1], ev[2]))
+        assert tube.clearance(X, 3.0, 0.4, 0.0, e_lat) == pytest.approx(
+            circle_wall_clearance(X, (0, 0), R, P), abs=5e-4)
+
+
+def test_tube_equals_straight_walls_on_a_line():
+    line = LinePath(speed=0.5, angle=0.3)
+    tube_path = CurvaturePath(segments=((50.0, 0.0, 0.0),), speed=0.5, heading0=0.3)
+    tube = AisleClearance(tube_path, P)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        t = rng.uniform(0, 10)
+        ref = line.evaluate(np.array([t]))[0]
+        e, psi, lon = rng.uniform(-0.1, 0.1), rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2)
+        X = np.array([ref[0] - e * math.sin(0.3) + lon * math.cos(0.3),
+                      ref[1] + e * math.cos(0.3) + lon * math.sin(0.3), 0.3 + psi, 0.5, 0.0])
+        assert tube.clearance(X, t, 0.5, lon, e) == pytest.approx(
+            straight_wall_clearance(X, ref[:2], 0.3, P), abs=1e-9)
+
+
+def test_polyline_signed_distance_sign_and_value():
+    poly = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    d = polyline_signed_distance(np.array([[0.5, 0.3], [1.5, -0.2], [2.5, 0.4]]), poly)
+    assert np.allclose(d, [0.3, -0.2, math.hypot(0.5, 0.4)])
+
+
+def test_aisle_offset_lines_arcs_and_casadi():
+    # kappa = 0: the lateral error [2.7]
+    assert aisle_offset(0.3, 0.2, 0.5, 0.0) == pytest.approx(lateral_error(0.3, 0.2, 0.5))
+    # on an arc of radius 2 (left turn, heading 0 at the origin, centre (0, 2)):
+    # a point at distance d from the centre is offset 2 - d (left positive)
+    for px, py in [(0.5, 0.1), (-0.4, -0.3), (0.0, 0.6)]:
+        d = math.hypot(px, py - 2.0)
+        assert aisle_offset(px, py, 0.0, 0.5) == pytest.approx(2.0 - d, abs=1e-12)
+        assert aisle_offset(px, -py, 0.0, -0.5) == pytest.approx(-(2.0 - d), abs=1e-12)
+    x = ca.SX.sym("x", 4)
+    f = ca.Function("f", [x], [aisle_offset(x[0], x[1], x[2], x[3], ca.cos, ca.sin, ca.sqrt)])
+    assert float(f([0.5, 0.1, 0.0, 0.5])) == pytest.approx(2.0 - math.hypot(0.5, 1.9))
+
+
+def test_body_metrics():
+    lat = np.zeros(5)
+    m = compute_metrics(lat, lat, lat, 0.05, 0.05, wall_clearance=[0.1, 0.02, -0.01, -0.03, 0.05])
+    assert m["clearance_min"] == pytest.approx(-0.03)
+    assert m["body_collision_pct"] == pytest.approx(40.0)
+    assert set(BODY_METRIC_KEYS) <= set(m)
+    assert "clearance_min" not in compute_metrics(lat, lat, lat, 0.05, 0.05)
+    with pytest.raises(ValueError, match="wall_clearance"):
+        compute_metrics(lat, lat, lat, 0.05, 0.05, wall_clearance=[0.1])
+
+
+def test_runner_reports_body_metrics():
+    from corridor_env.runner import run_episode
+
+    class Zero:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return np.zeros(2), state
+
+    env = CorridorTrackingEnv("recovery_line", n_samples=30, initial_heading_error=0.1)
+    res = run_episode(env, Zero(), seed=0)
+    assert res.log.wall_clearance.shape == (30,)
+    assert res.metrics["clearance_min"] == pytest.approx(res.log.wall_clearance.min())
+    assert res.metrics["body_collision_pct"] == pytest.approx(
+        100 * np.mean(res.log.wall_clearance < 0))
