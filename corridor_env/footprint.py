@@ -68,29 +68,41 @@ def aisle_offset(dx: Any, dy: Any, heading: Any, kappa: Any, cos: Callable = np.
 def straight_wall_clearance(state: np.ndarray, ref_xy: np.ndarray, heading: float,
                             params: RobotParams) -> float:
     """Clearance of the body to straight walls at ``±W_aisle/2`` from the line through ``ref_xy``
-    with direction ``heading``: ``W_aisle/2 - max_corner |e_lat,corner|``."""
-    pts = body_points(float(state[0]), float(state[1]), float(state[2]), params.robot_length,
-                      params.robot_width, math.cos, math.sin)
-    offsets = [lateral_error(px - ref_xy[0], py - ref_xy[1], heading, math.cos, math.sin)
-               for px, py in pts]
-    return 0.5 * params.aisle_width - max(abs(o) for o in offsets)
+    with direction ``heading``: ``W_aisle/2 - max_corner |e_lat,corner|``.
+
+    Closed form of the corner maximum: a corner at (a, b) in the body frame has
+    e_lat = e_lat,centre + a sin(theta - heading) + b cos(theta - heading), so the maximum over
+    a = ±length/2, b = ±width/2 is |e_lat,centre| + length/2 |sin| + width/2 |cos|.
+    """
+    x, y, th = float(state[0]), float(state[1]), float(state[2])
+    e = lateral_error(x - ref_xy[0], y - ref_xy[1], heading, math.cos, math.sin)
+    d = th - heading
+    reach = (abs(e) + 0.5 * params.robot_length * abs(math.sin(d))
+             + 0.5 * params.robot_width * abs(math.cos(d)))
+    return 0.5 * params.aisle_width - reach
 
 
 def circle_wall_clearance(state: np.ndarray, centre: tuple[float, float], radius: float,
                           params: RobotParams) -> float:
     """Clearance of the body in a circular aisle (centreline radius ``radius`` about ``centre``):
     the outer wall against the farthest corner, the inner wall against the nearest edge point.
-    Assumes the centre of curvature is not inside the body."""
-    cx, cy = centre
-    pts = body_points(float(state[0]), float(state[1]), float(state[2]), params.robot_length,
-                      params.robot_width, math.cos, math.sin)
-    far = max(math.hypot(px - cx, py - cy) for px, py in pts)
-    near = math.inf
-    for i in range(4):
-        (ax, ay), (bx, by) = pts[i], pts[(i + 1) % 4]
-        ex, ey = bx - ax, by - ay
-        u = min(max(((cx - ax) * ex + (cy - ay) * ey) / (ex * ex + ey * ey), 0.0), 1.0)
-        near = min(near, math.hypot(ax + u * ex - cx, ay + u * ey - cy))
+    Assumes the centre of curvature is not inside the body.
+
+    Closed forms in the body frame, where the centre of curvature is at (u, w): the farthest
+    corner is at squared distance u² + w² + (l² + W²)/4 + l|u| + W|w| (l = length, W = width),
+    and the nearest edge point at the distance from (u, w) to the rectangle's boundary.
+    """
+    x, y, th = float(state[0]), float(state[1]), float(state[2])
+    c, s = math.cos(th), math.sin(th)
+    qx, qy = centre[0] - x, centre[1] - y
+    u, w = qx * c + qy * s, -qx * s + qy * c
+    hl, hw = 0.5 * params.robot_length, 0.5 * params.robot_width
+    au, aw = abs(u), abs(w)
+    far = math.sqrt(u * u + w * w + hl * hl + hw * hw + 2.0 * (hl * au + hw * aw))
+    if au <= hl and aw <= hw:
+        near = min(hl - au, hw - aw)
+    else:
+        near = math.hypot(max(au - hl, 0.0), max(aw - hw, 0.0))
     half = 0.5 * params.aisle_width
     return min(radius + half - far, near - (radius - half))
 
