@@ -260,8 +260,15 @@ class CorridorTrackingEnv(gym.Env):
         self._X = np.zeros(5)
         self._k = 0
         self._renderer: Any = None
-        self._obs_buf = np.empty((len(PREVIEW_COLUMNS), self.horizon + 1))
-        self._obs_tmp = np.empty((2, self.horizon + 1))
+        # Observation work buffers (float64) and their views, created once: per step only
+        # in-place ufuncs run on them, then one cast to float32.
+        self._obs_full = np.empty(obs_dim)
+        self._obs_head = self._obs_full[:self._header_len]
+        self._obs_buf = self._obs_full[self._header_len:].reshape(self.horizon + 1, len(PREVIEW_COLUMNS))
+        self._obs_cols = (self._obs_buf[:, 0], self._obs_buf[:, 1], self._obs_buf[:, 2],
+                          np.empty(self.horizon + 1), np.empty(self.horizon + 1))
+        self._d_safe = self.params.d_safe
+        self._wall_clearance = self.params.wall_clearance
 
     # ------------------------------------------------------------------ reference
     def _ensure_reference(self, n: int) -> None:
@@ -281,12 +288,10 @@ class CorridorTrackingEnv(gym.Env):
         self._ref_list = self._ref_rows.tolist()
         self._ref_heading_list = heading.tolist()
         # Preview rows as the observation shows them before the state is subtracted (robot
-        # frame: torques already divided by the torque limit), stored column-major (7, n) so
-        # that the per-step ufuncs run on contiguous rows.
-        obs_rows = self._ref_rows.copy()
+        # frame: torques already divided by the torque limit).
+        self._obs_rows = self._ref_rows.copy()
         if self.obs_frame == "robot":
-            obs_rows[:, 5:] /= self.params.torque_limit
-        self._obs_rows_t = np.ascontiguousarray(obs_rows.T)
+            self._obs_rows[:, 5:] /= self.params.torque_limit
 
     def reference_window(self, k: int | None = None, n: int | None = None
                          ) -> tuple[np.ndarray, np.ndarray]:
@@ -345,12 +350,15 @@ class CorridorTrackingEnv(gym.Env):
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         # Plain-float arithmetic where numpy would only add call overhead on 2- and 5-vectors
         # (the same operations as np.clip / array subtraction, so the same values).
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (2,):
-            a = a.reshape(-1) if a.size == 2 else a
+        if type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind == "f":
+            a0, a1 = action.tolist()      # fast path (float32 -> float is exact, as via float64)
+        else:
+            a = np.asarray(action, dtype=np.float64)
             if a.shape != (2,):
-                raise ValueError(f"action must have shape (2,), got {np.shape(action)}")
-        a0, a1 = a.tolist()
+                a = a.reshape(-1) if a.size == 2 else a
+                if a.shape != (2,):
+                    raise ValueError(f"action must have shape (2,), got {np.shape(action)}")
+            a0, a1 = a.tolist()
         if not (math.isfinite(a0) and math.isfinite(a1)):
             raise ValueError(f"action must be finite, got {action!r}")
         lim = self.params.torque_limit
@@ -364,11 +372,12 @@ class CorridorTrackingEnv(gym.Env):
         if len(self._ref_states) < self._k + self.horizon + 2:
             self._ensure_reference(self._k + self.horizon + 2)
         self._torque = tau
-        errors = self._errors()
         ref = self._ref_list[self._k]
-        dX = [xi - ri for xi, ri in zip(X_next.tolist(), ref[:5], strict=True)]
+        x, y, th, v, w = X_next.tolist()
+        errors = tracking_errors_scalar(x, y, th, ref[0], ref[1], self._ref_heading_list[self._k])
+        dX = (x - ref[0], y - ref[1], th - ref[2], v - ref[3], w - ref[4])
         dtau = (t0 - tau_ref[5], t1 - tau_ref[6])
-        S = abs(errors[0]) - self.params.d_safe
+        S = abs(errors[0]) - self._d_safe
         stage = (quadratic(dX, self._Q) + quadratic(dtau, self._R)
                  + (self._penalty(S) if S > 0.0 else 0.0))
         info = self._info(errors, stage_cost=stage)
@@ -392,19 +401,19 @@ class CorridorTrackingEnv(gym.Env):
 
     def _info(self, errors: tuple[float, float, float], stage_cost: float) -> dict[str, Any]:
         e_lat, e_lon, e_psi = errors
-        over = abs(e_lat) - self.params.d_safe
-        clearance = self._aisle.clearance(self._X, self._k * self.params.dt,
-                                          self._ref_list[self._k][3], e_lon, e_lat)
+        over = abs(e_lat) - self._d_safe
+        t = self._k * self.params.dt
+        clearance = self._aisle.clearance(self._X, t, self._ref_list[self._k][3], e_lon, e_lat)
         return {
             "k": self._k,
-            "t": self._k * self.params.dt,
+            "t": t,
             "e_lat": e_lat,
             "e_lon": e_lon,
             "e_psi": e_psi,
             "violation": over > 0.0,
             "cost": 1.0 if over > 0.0 else 0.0,
             "slack": over if over > 0.0 else 0.0,
-            "collision": abs(e_lat) > self.params.wall_clearance,
+            "collision": abs(e_lat) > self._wall_clearance,
             "state": self._X.copy(),
             "reference": self._ref_states[self._k].copy(),
             "torque": self._torque.copy(),
@@ -415,9 +424,8 @@ class CorridorTrackingEnv(gym.Env):
         }
 
     def _obs(self, info: dict[str, Any]) -> np.ndarray:
-        # Preallocated float64 work buffers, column-major, and in-place ufuncs on contiguous
-        # rows: the same arithmetic as the straightforward row-wise version, without per-step
-        # temporaries (tests pin the layout).
+        # Preallocated float64 buffers and in-place ufuncs: the same arithmetic as the
+        # straightforward row-wise version, without per-step temporaries (tests pin the layout).
         x, y, th, v, w = self._X.tolist()
         e_lat, e_lon, e_psi = info["e_lat"], info["e_lon"], info["e_psi"]
         if self.plant.noisy:  # measurement noise: the observation sees a noisy state
@@ -425,32 +433,27 @@ class CorridorTrackingEnv(gym.Env):
             ref = self._ref_list[self._k]
             e_lat, e_lon, e_psi = tracking_errors_scalar(x, y, th, ref[0], ref[1],
                                                          self._ref_heading_list[self._k])
-        n = self.horizon + 1
-        buf = self._obs_buf  # (7, n): one row per preview column
-        buf[:] = self._obs_rows_t[:, self._k:self._k + n]
-        dx, dy, dth = buf[0], buf[1], buf[2]
+        k = self._k
+        self._obs_buf[:] = self._obs_rows[k:k + self.horizon + 1]
+        dx, dy, dth, t0, t1 = self._obs_cols
         dx -= x
         dy -= y
         dth -= th
-        obs = np.empty(self.observation_space.shape, dtype=np.float32)
         if self.obs_frame == "global":
-            obs[:self._header_len] = (wrap_angle_scalar(th), v, w, e_lat, e_lon, e_psi)
+            self._obs_head[:] = (wrap_angle_scalar(th), v, w, e_lat, e_lon, e_psi)
         else:
             c, s = math.cos(th), math.sin(th)
-            t0, t1 = self._obs_tmp
             np.multiply(dx, c, out=t0)
-            np.multiply(dy, s, out=t1)
-            t0 += t1                                  # c dx + s dy
             np.multiply(dx, -s, out=t1)
+            np.multiply(dy, s, out=dx)
+            dx += t0                                  # c dx + s dy
             dy *= c
             dy += t1                                  # -s dx + c dy
-            dx[:] = t0
             np.subtract(np.pi, dth, out=dth)          # wrap into (-pi, pi]
             np.mod(dth, 2.0 * np.pi, out=dth)
             np.subtract(np.pi, dth, out=dth)
-            obs[:self._header_len] = (c, s, v, w, e_lat, e_lon, e_psi)
-        obs[self._header_len:].reshape(n, len(PREVIEW_COLUMNS))[:] = buf.T
-        return obs
+            self._obs_head[:] = (c, s, v, w, e_lat, e_lon, e_psi)
+        return self._obs_full.astype(np.float32)
 
     # ------------------------------------------------------------------ rendering
     def render(self) -> np.ndarray | None:

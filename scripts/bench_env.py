@@ -3,7 +3,7 @@
 Both envs are timed in the same run, in interleaved repeats, so that the ratio is meaningful on a
 busy machine. Prints the median steps/s of each env and their ratio for both observation frames.
 
-    python scripts/bench_env.py [--steps 5000] [--repeats 7] [--scenario recovery_circle]
+    python scripts/bench_env.py [--steps 3000] [--repeats 15] [--scenario recovery_circle]
 """
 
 from __future__ import annotations
@@ -33,8 +33,8 @@ def steps_per_second(env: gym.Env, actions: np.ndarray) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=5000, help="steps per timed repeat")
-    parser.add_argument("--repeats", type=int, default=7, help="interleaved repeats per env")
+    parser.add_argument("--steps", type=int, default=3000, help="steps per timed repeat")
+    parser.add_argument("--repeats", type=int, default=15, help="interleaved repeats per env")
     parser.add_argument("--scenario", default="recovery_circle")
     args = parser.parse_args()
 
@@ -52,19 +52,23 @@ def main() -> None:
     for name, env in envs.items():  # warm-up (also passes the env checker's first-step checks)
         steps_per_second(env, actions[name][:200])
     rates: dict[str, list[float]] = {name: [] for name in envs}
-    for _ in range(args.repeats):
-        for name, env in envs.items():
-            rates[name].append(steps_per_second(env, actions[name]))
+    order = list(envs)
+    for r in range(args.repeats):
+        # interleave, alternating the order, so that load changes hit every env alike
+        for name in (order if r % 2 == 0 else order[::-1]):
+            rates[name].append(steps_per_second(envs[name], actions[name]))
     med = {name: statistics.median(r) for name, r in rates.items()}
     print(f"steps per repeat: {args.steps}, repeats: {args.repeats}, scenario: {args.scenario}")
     for name, rate in med.items():
-        print(f"{name:32s} median {rate:10.0f} steps/s  (min {min(rates[name]):.0f}, "
+        print(f"{name:30s} median {rate:9.0f} steps/s  (min {min(rates[name]):.0f}, "
               f"max {max(rates[name]):.0f})")
-    pend = med["Pendulum-v1"]
-    for name in list(envs)[1:]:
-        ratio = med[name] / pend
+    pend = rates["Pendulum-v1"]
+    for name in order[1:]:
+        ratio = med[name] / med["Pendulum-v1"]
+        paired = statistics.median(a / b for a, b in zip(rates[name], pend, strict=True))
         verdict = "meets" if ratio >= 0.5 else "MISSES"
-        print(f"ratio {name} / Pendulum-v1: {ratio:.2f} ({verdict} the >= 0.5 target)")
+        print(f"ratio {name} / Pendulum-v1: {ratio:.2f} of medians, {paired:.2f} median of "
+              f"per-repeat ratios ({verdict} the >= 0.5 target)")
     for env in envs.values():
         env.close()
 
