@@ -42,6 +42,7 @@ from controllers.nmpc_settings import NMPCSettings, settings_from_env
 from controllers.solvers import SolverOptions
 from corridor_env.costs import quadratic
 from corridor_env.dynamics import ACTION_DIM, STATE_DIM, euler_step, step
+from corridor_env.footprint import aisle_offset, body_points
 from corridor_env.geometry import lateral_error
 
 logger = logging.getLogger(__name__)
@@ -125,11 +126,13 @@ class NLPProblem:
 
         # Lateral errors e_lat,i, i = 0..N-1 [2.7], against the chord i -> i+1 [2.6].
         e_lat = []
+        headings = []
         for i in range(N):
             if s.corridor_heading == "chord":
                 heading = ca.atan2(ref[i + 1][1] - ref[i][1], ref[i + 1][0] - ref[i][0])
             else:
                 heading = ref[i][2]
+            headings.append(heading)
             e_lat.append(lateral_error(X[i][0] - ref[i][0], X[i][1] - ref[i][1], heading,
                                        ca.cos, ca.sin))
         d = p.d_safe
@@ -143,6 +146,21 @@ class NLPProblem:
             g_cor = e_lat[1:]
             lbg_cor, ubg_cor = [-d] * (N - 1), [d] * (N - 1)
             cor_block = (n_dyn, N - 1, 1)
+        elif s.variant == "footprint":
+            # Beyond the paper: each body corner's offset from the centreline (osculating-circle
+            # walls at reference i, corridor_env.footprint.aisle_offset) within W_aisle/2 - d_margin
+            # + S_i, one slack per step shared by the corners, the improved penalty.
+            bound = 0.5 * p.aisle_width - p.safety_margin
+            for i in range(N):
+                v_r, w_r = ref[i][3], ref[i][4]
+                kappa = w_r * v_r / (v_r * v_r + 1e-9)  # omega_ref / v_ref, safe at v_ref = 0
+                for cx, cy in body_points(X[i][0], X[i][1], X[i][2], p.robot_length, p.robot_width,
+                                          ca.cos, ca.sin):
+                    off = aisle_offset(cx - ref[i][0], cy - ref[i][1], headings[i], kappa,
+                                       ca.cos, ca.sin, ca.sqrt)
+                    g_cor += [off - S[i], -off - S[i]]
+            lbg_cor, ubg_cor = [-np.inf] * (8 * N), [bound] * (8 * N)
+            cor_block = (n_dyn, N, 8)
         elif s.soft:
             for i in range(N):  # |e_lat,i| <= d_safe + S_i [2.10]
                 g_cor += [e_lat[i] - S[i], -e_lat[i] - S[i]]
@@ -254,7 +272,7 @@ class NMPCPolicy:
         self.problem = NLPProblem(settings)
         self._extra: dict[str, NLPProblem] = {}  # lazily built: "ipopt" retry, "soft" fallback
         self._memory: dict[int, dict[str, _Warm]] = {}
-        self._plans: dict[int, np.ndarray] = {}
+        self._solutions: dict[int, np.ndarray] = {}
         self._P = np.zeros(self.problem.n_p)
         self._n_ref = (settings.horizon + 1) * ROW
         self._limit = settings.params.torque_limit
@@ -284,10 +302,10 @@ class NMPCPolicy:
         """Forget the warm start of one env index (or of all)."""
         if index is None:
             self._memory.clear()
-            self._plans.clear()
+            self._solutions.clear()
         else:
             self._memory.pop(int(index), None)
-            self._plans.pop(int(index), None)
+            self._solutions.pop(int(index), None)
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
@@ -333,9 +351,15 @@ class NMPCPolicy:
 
     def predicted_inputs(self, index: int = 0) -> np.ndarray | None:
         """Torques tau_{k+i|k}, i = 0..N_p-1 (N·m, shape (N_p, 2)) of the last successful solve of
-        env ``index`` (None before the first one)."""
-        plan = self._plans.get(index)
-        return None if plan is None else plan.copy()
+        the main problem for env ``index`` (None before the first one)."""
+        w = self._solutions.get(index)
+        N = self.settings.horizon
+        return None if w is None else w[:ACTION_DIM * N].reshape(N, ACTION_DIM).copy()
+
+    def last_solution(self, index: int = 0) -> np.ndarray | None:
+        """The unshifted decision vector of that solve (layout in :class:`NLPProblem`)."""
+        w = self._solutions.get(index)
+        return None if w is None else w.copy()
 
     # ------------------------------------------------------------------ internals
     def _act(self, obs: np.ndarray, index: int) -> tuple[np.ndarray, dict[str, Any]]:
@@ -441,7 +465,7 @@ class NMPCPolicy:
         mem[key] = _Warm(res.w[prob.shift_w], res.lam_w[prob.shift_w], res.lam_g[prob.shift_g],
                          P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), True)
         if index is not None:
-            self._plans[index] = res.w[:ACTION_DIM * prob.N].reshape(prob.N, ACTION_DIM)
+            self._solutions[index] = res.w
 
     @staticmethod
     def _keep_shifted(prob: NLPProblem, guess: tuple[np.ndarray, np.ndarray, np.ndarray],

@@ -18,7 +18,8 @@ class SolverOptions:
     """Solver name and its iteration limit and tolerance.
 
     ``tol`` is IPOPT's ``tol`` and sqpmethod's ``tol_pr``/``tol_du``. ``max_iter`` defaults to the
-    paper's 500 for IPOPT and to 100 SQP iterations (warm-started solves take 1-5).
+    paper's 500 for IPOPT and to 50 SQP iterations (warm-started solves take 1-5; a solve
+    that needs more is handed to IPOPT by the policy).
     """
 
     name: str = "sqp"
@@ -29,7 +30,7 @@ class SolverOptions:
         if self.name not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got {self.name!r}")
         if self.max_iter is None:
-            object.__setattr__(self, "max_iter", 500 if self.name == "ipopt" else 100)
+            object.__setattr__(self, "max_iter", 500 if self.name == "ipopt" else 50)
         if (not isinstance(self.max_iter, int) or isinstance(self.max_iter, bool)
                 or self.max_iter < 1):
             raise ValueError(f"max_iter must be a positive integer, got {self.max_iter!r}")

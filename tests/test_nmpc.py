@@ -1,0 +1,262 @@
+"""NMPCPolicy: settings, variants, API (predict, batch, evaluate_policy), failure handling."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import corridor_env  # noqa: F401
+from controllers import NMPCPolicy, settings_from_env
+from controllers.nmpc import NLPProblem, _shift_index
+from corridor_env.costs import HARDWARE, SIMULATION, SOFT_VARIANTS, VARIANTS
+
+_CACHE: dict = {}
+
+
+def make_env(scenario: str = "recovery_line", **kw):
+    return gym.make("CorridorTracking-v0", scenario=scenario, **kw)
+
+
+def policy(variant: str, scenario: str = "recovery_line", solver: str = "sqp") -> NMPCPolicy:
+    """Policies are cached per (variant, scenario, solver); callers reset them."""
+    key = (variant, scenario, solver)
+    if key not in _CACHE:
+        _CACHE[key] = NMPCPolicy.from_env(make_env(scenario), variant=variant, solver=solver)
+    pol = _CACHE[key]
+    pol.reset()
+    return pol
+
+
+# ---------------------------------------------------------------- settings and variants
+def test_variants_differ_only_in_penalty():
+    env = make_env()
+    base = settings_from_env(env, "soft_fixed")
+    for v in VARIANTS:
+        s = settings_from_env(env, v)
+        assert s.penalty == SIMULATION.penalty(v)
+        assert dataclasses.replace(s, variant="soft_fixed", penalty=base.penalty) == base
+    # Same NLP structure for the soft variants; objectives differ by the penalty sum exactly.
+    probs = {v: NLPProblem(settings_from_env(env, v)) for v in SOFT_VARIANTS}
+    ref = probs["soft_fixed"]
+    obs, _ = env.reset()
+    P = np.zeros(ref.n_p)
+    P[2:5] = obs[:3]
+    P[5:] = obs[6:]
+    P[7::7] += obs[0]
+    rng = np.random.default_rng(0)
+    N = ref.N
+    for _ in range(3):
+        w = rng.normal(size=ref.n_w)
+        w[2 * N:3 * N] = np.abs(w[2 * N:3 * N]) * 0.05  # slacks
+        S = w[2 * N:3 * N]
+        for v, prob in probs.items():
+            assert (prob.n_w, prob.n_g) == (ref.n_w, ref.n_g)
+            np.testing.assert_array_equal(prob.lbg, ref.lbg)
+            np.testing.assert_array_equal(prob.ubw, ref.ubw)
+            np.testing.assert_allclose(prob.constraints(w, P), ref.constraints(w, P), rtol=0, atol=0)
+            dJ = float(prob.cost(w, P) - ref.cost(w, P))
+            pen = SIMULATION.penalty(v)
+            expected = float(np.sum(pen(S)) - np.sum(SIMULATION.penalty("soft_fixed")(S)))
+            assert dJ == pytest.approx(expected, rel=1e-9, abs=1e-6)
+
+
+def test_from_env_uses_env_model_horizon_and_parameter_set():
+    env = make_env("hardware_line", horizon=12)
+    s = NMPCPolicy.from_env(env, variant="improved").settings
+    assert s.params == env.unwrapped.params and s.params.torque_limit == 5.0
+    assert s.horizon == 12
+    assert s.weights == HARDWARE.weights and s.penalty == HARDWARE.penalty("improved")
+    assert s.parameter_set == "hardware"
+
+
+def test_overrides_and_bad_input():
+    env = make_env()
+    pol = NMPCPolicy.from_env(env, variant="improved", horizon=8, Q=(1, 2, 3, 4, 5), gamma=7.0,
+                              shooting="single", solver="ipopt", max_iter=50)
+    s = pol.settings
+    assert s.horizon == 8 and s.weights.Q == (1, 2, 3, 4, 5) and s.penalty.gamma == 7.0
+    assert s.shooting == "single" and s.solver.name == "ipopt" and s.solver.max_iter == 50
+    obs, _ = env.reset()
+    action, _ = pol.predict(obs)  # parses a 20-step observation with an 8-step horizon
+    assert action.shape == (2,) and pol.last_info["success"]
+    with pytest.raises(ValueError, match="unknown_weight"):
+        NMPCPolicy.from_env(env, unknown_weight=1.0)
+    with pytest.raises(ValueError, match="horizon"):
+        NMPCPolicy.from_env(env, horizon=21)
+    with pytest.raises(ValueError, match="Q"):
+        NMPCPolicy.from_env(env, Q=(1, 2))
+    with pytest.raises(ValueError, match="gamma"):
+        NMPCPolicy.from_env(env, variant="hard", gamma=1.0)
+    with pytest.raises(ValueError, match="rho_base"):
+        NMPCPolicy.from_env(env, rho_base=-1.0)
+    with pytest.raises(ValueError, match="variant"):
+        NMPCPolicy.from_env(env, variant="fancy")
+    with pytest.raises(ValueError, match="solver"):
+        NMPCPolicy.from_env(env, solver="snopt")
+    with pytest.raises(ValueError, match="obs_frame"):
+        NMPCPolicy.from_env(make_env(obs_frame="robot"))
+    with pytest.raises(ValueError, match="observation"):
+        policy("improved").predict(np.zeros(5))
+
+
+def test_policy_holds_no_env():
+    pol = policy("improved")
+    for value in vars(pol).values():
+        assert not isinstance(value, gym.Env)
+
+
+def test_shift_index_is_along_time():
+    # two blocks: inputs (3 steps x 2) then slacks (3 steps x 1)
+    idx = _shift_index([(0, 3, 2), (6, 3, 1)], 9)
+    w = np.array([10, 11, 20, 21, 30, 31, 1, 2, 3])
+    np.testing.assert_array_equal(w[idx], [20, 21, 30, 31, 30, 31, 2, 3, 3])
+
+
+def test_warm_start_is_the_solution_shifted_in_time():
+    env = make_env()
+    pol = policy("improved")
+    obs, _ = env.reset()
+    pol.predict(obs)
+    plan = pol.predicted_inputs()
+    warm = pol._memory[0]["main"]
+    N = pol.settings.horizon
+    tau = warm.w[:2 * N].reshape(N, 2)
+    np.testing.assert_array_equal(tau[:-1], plan[1:])
+    np.testing.assert_array_equal(tau[-1], plan[-1])
+    prob = pol.problem
+    o = prob.state_offset  # predicted states X_1..X_N, shifted by one step too
+    X = warm.w[o:].reshape(N, 5)
+    assert np.all(np.isfinite(X))
+    np.testing.assert_array_equal(X[-1], X[-2])
+
+
+# ---------------------------------------------------------------- feasibility and bounds
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(e_lat=st.floats(-0.3, 0.3), e_psi=st.floats(-0.4, 0.4),
+       variant=st.sampled_from(SOFT_VARIANTS), scenario=st.sampled_from(["recovery_line",
+                                                                         "recovery_circle"]))
+def test_soft_variants_feasible_from_any_start(e_lat, e_psi, variant, scenario):
+    env = make_env(scenario)
+    pol = policy(variant, scenario)
+    obs, _ = env.reset(options={"initial_lateral_error": e_lat, "initial_heading_error": e_psi})
+    for _ in range(3):
+        action, _ = pol.predict(obs)
+        info = pol.last_info
+        assert info["success"] and not info["fallback"], info
+        assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
+        plan = pol.predicted_inputs()
+        assert np.all(np.abs(plan) <= pol.settings.params.torque_limit * (1 + 1e-9))
+        obs, *_ = env.step(action)
+
+
+@pytest.mark.parametrize("e_lat", [0.0, 0.03, 0.0495, -0.0495, 0.0505, -0.0505, 0.06, 0.1, -0.2])
+def test_hard_infeasible_exactly_outside_corridor(e_lat):
+    env = make_env("recovery_line")
+    pol = policy("hard")
+    obs, info = env.reset(options={"initial_lateral_error": e_lat, "initial_heading_error": 0.0})
+    action, _ = pol.predict(obs)
+    li = pol.last_info
+    outside = abs(info["e_lat"]) > env.unwrapped.params.d_safe
+    assert outside == (abs(e_lat) > 0.05)
+    assert li["success"] == (not outside)
+    assert ("infeasible" in li["status"]) == outside
+    assert li["fallback"] == outside
+    assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
+    if outside:
+        assert li["fallback_source"] == "soft"
+
+
+def test_every_predicted_input_within_bounds_all_variants():
+    for scenario in ("recovery_line", "hardware_circle"):
+        env = make_env(scenario, n_samples=15)
+        limit = env.unwrapped.params.torque_limit
+        for variant in VARIANTS:
+            pol = policy(variant, scenario)
+            obs, _ = env.reset(options={"initial_heading_error": 0.3})
+            done = False
+            while not done:
+                action, _ = pol.predict(obs)
+                assert action.dtype == np.float32 and np.all(np.abs(action) <= 1.0)
+                plan = pol.predicted_inputs()
+                if plan is not None and pol.last_info["success"]:
+                    assert np.all(np.abs(plan) <= limit * (1 + 1e-9))
+                obs, _, term, trunc, _ = env.step(action)
+                done = term or trunc
+
+
+# ---------------------------------------------------------------- failure handling
+def test_solver_exception_and_nan_give_documented_fallbacks(monkeypatch):
+    env = make_env()
+    pol = NMPCPolicy.from_env(env, variant="improved")
+    obs, _ = env.reset()
+    pol.predict(obs)
+    obs, *_ = env.step(pol.predict(obs)[0])
+
+    class Broken:
+        def __call__(self, *args):
+            raise RuntimeError("boom")
+
+        def stats(self):
+            return {}
+
+    monkeypatch.setattr(pol.problem, "step", Broken())
+    pol._extra["ipopt"] = pol.problem  # the IPOPT retry fails the same way
+    action, _ = pol.predict(obs)
+    info = pol.last_info
+    assert not info["success"] and info["fallback"] and info["fallback_source"] == "previous_plan"
+    assert "exception" in info["status"]
+    assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
+    pol.reset()
+    action, _ = pol.predict(obs)
+    assert pol.last_info["fallback_source"] == "feedforward" and np.all(np.abs(action) <= 1.0)
+    bad = obs.copy()
+    bad[10] = np.nan
+    action, _ = pol.predict(bad)
+    assert pol.last_info["fallback_source"] == "zero" and np.all(action == 0.0)
+
+
+def test_no_solver_output_on_stdout(capfd):
+    env = make_env(n_samples=4)
+    for solver in ("sqp", "ipopt"):
+        pol = NMPCPolicy.from_env(env, variant="improved", solver=solver)
+        obs, _ = env.reset()
+        for _ in range(3):
+            obs, *_ = env.step(pol.predict(obs)[0])
+    out = capfd.readouterr()
+    assert out.out == ""
+
+
+# ---------------------------------------------------------------- SB3 API
+def test_batch_predict_matches_single_and_keeps_memories():
+    envs = [make_env("recovery_line"), make_env("recovery_circle")]
+    batch = NMPCPolicy.from_env(envs[0], variant="improved")
+    singles = [NMPCPolicy.from_env(e, variant="improved") for e in envs]
+    obs = [e.reset(options={"initial_lateral_error": 0.08 * (-1) ** i})[0] for i, e in enumerate(envs)]
+    for k in range(4):
+        acts, _ = batch.predict(np.stack(obs), episode_start=np.array([k == 0, k == 0]))
+        assert acts.shape == (2, 2) and isinstance(batch.last_info, list) and len(batch.last_info) == 2
+        for i, e in enumerate(envs):
+            a_i, _ = singles[i].predict(obs[i])
+            np.testing.assert_allclose(acts[i], a_i, atol=1e-6)
+            obs[i], *_ = e.step(acts[i])
+    # episode_start resets only that env's memory
+    batch.predict(np.stack(obs), episode_start=np.array([True, False]))
+    assert 0 in batch._memory and 1 in batch._memory
+
+
+def test_evaluate_policy_runs_on_a_vec_env():
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    venv = make_vec_env("CorridorTracking-v0", n_envs=2,
+                        env_kwargs={"scenario": "recovery_circle", "n_samples": 20})
+    pol = NMPCPolicy.from_env(venv.envs[0], variant="improved")
+    mean, std = evaluate_policy(pol, venv, n_eval_episodes=2)
+    assert math.isfinite(mean) and math.isfinite(std) and mean < 0
+    venv.close()
