@@ -70,13 +70,18 @@ class RobotParams:
 
     @property
     def wall_clearance(self) -> float:
-        """Centre offset at which a heading-aligned body touches a wall: W_aisle/2 - W_robot/2."""
-        return 0.5 * self.aisle_width - 0.5 * self.robot_width
+        """Centre offset at which a heading-aligned body touches a wall: W_aisle/2 - W_robot/2.
+
+        Rounded to 1e-12 m (as is ``d_safe``) so that decimal inputs give the decimal result:
+        in floats 0.6 - 0.5 = 0.09999999999999998, which would flag the paper's recovery start
+        e_lat,0 = 0.10 m as beyond the wall clearance, and e_lat = 0.05 m as a violation.
+        """
+        return round(0.5 * self.aisle_width - 0.5 * self.robot_width, 12)
 
     @property
     def d_safe(self) -> float:
         """Half-width of the safety corridor for the centre [2.5]: W_aisle/2 - W_robot/2 - d_margin."""
-        return self.wall_clearance - self.safety_margin
+        return round(self.wall_clearance - self.safety_margin, 12)
 
     def replace(self, **changes: float) -> RobotParams:
         """Return a copy with some fields changed (validated)."""

@@ -22,8 +22,8 @@ def test_defaults_are_the_papers_values():
     assert (p.robot_width, p.aisle_width, p.safety_margin, p.dt) == (1.0, 1.2, 0.05, 0.05)
     assert p.torque_limit == 50.0
     # [2.5]: d_safe = W_aisle/2 - W_robot/2 - d_margin = 0.05 m; wall clearance 0.10 m
-    assert p.d_safe == pytest.approx(0.05, abs=1e-12)
-    assert p.wall_clearance == pytest.approx(0.10, abs=1e-12)
+    assert p.d_safe == 0.05          # exactly: derived lengths are rounded to 1e-12 m
+    assert p.wall_clearance == 0.10
 
 
 @pytest.mark.parametrize("field", ["mass", "inertia", "wheel_radius", "dt", "half_track",
