@@ -66,6 +66,8 @@ class RLPolicy:
                 vecnorm = pickle.load(f)  # a VecNormalize without its venv: only its statistics
             vecnorm.training = False
             vecnorm.norm_reward = False
+            # attributes VecNormalize.__getstate__ expects, so the statistics can be saved again
+            vecnorm.venv, vecnorm.class_attributes, vecnorm.returns = None, {}, np.zeros(1)
         return cls(model, env_kwargs, algo, vecnorm)
 
     def save(self, directory: str | Path) -> Path:

@@ -194,6 +194,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--eval-freq", type=int, default=20_000, help="timesteps between evaluations")
     ap.add_argument("--max-minutes", type=float, default=None, help="wall-clock stop (shared machine)")
     ap.add_argument("--torch-threads", type=int, default=1)
+    ap.add_argument("--hp", action="append", default=[], metavar="KEY=JSON",
+                    help="override a model hyperparameter, e.g. --hp learning_starts=100 (recorded)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     if args.timesteps < 1 or args.n_envs < 1 or args.horizon < 1 or args.n_samples < 2:
@@ -208,6 +210,14 @@ def main(argv: list[str] | None = None) -> int:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     hp = json.loads(json.dumps(HYPERPARAMS[args.algo]))
+    for item in args.hp:
+        key, sep, value = item.partition("=")
+        if not sep or key not in hp["model"]:
+            ap.error(f"--hp must be KEY=JSON with KEY one of {sorted(hp['model'])}, got {item!r}")
+        try:
+            hp["model"][key] = json.loads(value)
+        except json.JSONDecodeError:
+            hp["model"][key] = value
     env_kwargs, train_kwargs = env_kwargs_for(args.horizon, args.n_samples)
     venv = build_vec_env(env_kwargs, train_kwargs, args.n_envs, args.seed, args.vec_env)
     venv = VecNormalize(venv, gamma=hp["model"]["gamma"], **hp["normalize"])

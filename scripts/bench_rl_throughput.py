@@ -1,0 +1,123 @@
+#!/usr/bin/env python
+"""PPO training throughput (steps/s) on CorridorTracking-v0 vs Pendulum-v1, side by side in one run.
+
+    python scripts/bench_rl_throughput.py --timesteps 16384 --rounds 3 --out results/bench_rl
+
+Each round trains a fresh PPO (the shipped PPO hyperparameters of ``scripts/train_rl.py``,
+VecNormalize, ``--n-envs`` DummyVecEnv copies, 1 torch thread) for ``--timesteps`` steps on each
+env in turn; the order rotates between rounds so drifts of the shared machine's load hit every
+env alike. Reported: median steps/s per env and the overhead ``sps(Pendulum)/sps(env) - 1``
+(target: at most 10 %). Envs: ``train`` (the RL training env: RandomTrackingEnv + LogCostReward,
+horizon 10, robot frame, 201-sample episodes), ``default`` (``CorridorTracking-v0`` recovery_line,
+horizon 20, global frame) and ``Pendulum-v1``. Also the raw env step rate without learning.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+TARGET_OVERHEAD = 0.10
+
+
+def env_factories() -> dict[str, Any]:
+    import gymnasium as gym
+    from train_rl import env_kwargs_for, make_train_env
+
+    import corridor_env  # noqa: F401
+
+    env_kwargs, train_kwargs = env_kwargs_for(10, 201)
+    return {
+        "Pendulum-v1": lambda: gym.make("Pendulum-v1"),
+        "corridor_train": lambda: make_train_env(env_kwargs, train_kwargs),
+        "corridor_default": lambda: gym.make("CorridorTracking-v0", scenario="recovery_line"),
+    }
+
+
+def ppo_sps(factory: Any, timesteps: int, n_envs: int, seed: int) -> float:
+    """Steps/s of one PPO training run (model construction excluded)."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+    from train_rl import HYPERPARAMS
+
+    hp = json.loads(json.dumps(HYPERPARAMS["ppo"]))
+    venv = VecNormalize(make_vec_env(factory, n_envs=n_envs, seed=seed, vec_env_cls=DummyVecEnv),
+                        gamma=hp["model"]["gamma"], **hp["normalize"])
+    kw = dict(hp["model"])
+    policy = kw.pop("policy")
+    model = PPO(policy, venv, seed=seed, device="cpu", verbose=0, **kw)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=timesteps)
+    sps = model.num_timesteps / (time.perf_counter() - t0)
+    venv.close()
+    return sps
+
+
+def env_sps(factory: Any, steps: int, seed: int) -> float:
+    """Raw env steps/s with random actions (resets included)."""
+    env = factory()
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    actions = [env.action_space.sample() for _ in range(steps)]
+    t0 = time.perf_counter()
+    for a in actions:
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+    return steps / (time.perf_counter() - t0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--timesteps", type=int, default=16384)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--n-envs", type=int, default=2)
+    ap.add_argument("--env-steps", type=int, default=20000)
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args(argv)
+    if args.timesteps < 1 or args.rounds < 1 or args.n_envs < 1:
+        ap.error("timesteps, rounds and n-envs must be positive")
+
+    import torch
+    from tqdm import tqdm
+
+    torch.set_num_threads(1)
+    factories = env_factories()
+    names = list(factories)
+    sps: dict[str, list[float]] = {n: [] for n in names}
+    raw: dict[str, list[float]] = {n: [] for n in names}
+    with tqdm(total=args.rounds * len(names), desc="bench", unit="run") as bar:
+        for r in range(args.rounds):
+            for name in names[r % len(names):] + names[:r % len(names)]:
+                raw[name].append(env_sps(factories[name], args.env_steps, seed=r))
+                sps[name].append(ppo_sps(factories[name], args.timesteps, args.n_envs, seed=r))
+                bar.update()
+    med = {n: float(np.median(v)) for n, v in sps.items()}
+    ref = med["Pendulum-v1"]
+    result = {
+        "command": "python " + " ".join([sys.argv[0], *(argv or sys.argv[1:])]),
+        "ppo_steps_per_s": {n: {"median": med[n], "runs": sps[n]} for n in names},
+        "env_steps_per_s": {n: float(np.median(v)) for n, v in raw.items()},
+        "overhead_vs_pendulum": {n: ref / med[n] - 1.0 for n in names if n != "Pendulum-v1"},
+        "target_overhead": TARGET_OVERHEAD,
+    }
+    result["meets_target"] = {n: o <= TARGET_OVERHEAD for n, o in result["overhead_vs_pendulum"].items()}
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "bench_rl_throughput.json").write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,105 @@
+"""Kanayama et al. (1990) tracking law + inverse-dynamics inner loop (controllers/kanayama.py)."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import corridor_env  # noqa: F401
+from controllers import KanayamaPolicy
+from controllers.kanayama import KANAYAMA_GAINS
+from corridor_env.runner import run_episode
+
+
+def make(scenario="recovery_line", **kw):
+    return gym.make("CorridorTracking-v0", scenario=scenario, **kw)
+
+
+def test_published_gains_are_the_default():
+    pol = KanayamaPolicy.from_env(make())
+    assert (pol.k_x, pol.k_y, pol.k_theta) == (10.0, 64.0, 16.0) == tuple(KANAYAMA_GAINS.values())
+    assert pol.gains == "kanayama1990"
+    assert pol.lateral_gains(0.5) == (64.0, 16.0)
+
+
+def test_torque_limited_rule_is_critically_damped_and_within_yaw_acceleration():
+    pol = KanayamaPolicy.from_env(make(), gains="torque_limited")
+    p = pol.params
+    for v_r in (0.08, 0.5, 1.5):
+        k_y, k_theta = pol.lateral_gains(v_r)
+        assert k_theta == pytest.approx(2.0 * math.sqrt(k_y))  # K_y = K_theta^2 / 4
+        w_n = v_r * math.sqrt(k_y)
+        assert 2.0 * w_n**3 * p.wall_clearance / v_r == pytest.approx(pol.yaw_accel_max)
+
+
+def test_zero_error_commands_the_reference():
+    env = make("nominal_circle", initial_lateral_error=0.0)
+    pol = KanayamaPolicy.from_env(env)
+    obs, info = env.reset(seed=0)
+    v_c, w_c = pol.commands(obs)
+    ref = info["reference"]
+    assert v_c == pytest.approx(ref[3], abs=1e-6)  # float32 observation
+    assert w_c == pytest.approx(ref[4], abs=1e-6)
+
+
+def test_unsaturated_inner_loop_is_deadbeat_on_the_model():
+    env = make("nominal_circle", initial_lateral_error=0.002, initial_heading_error=0.001)
+    pol = KanayamaPolicy.from_env(env)
+    obs, _ = env.reset(seed=0)
+    v_c, w_c = pol.commands(obs)
+    action, _ = pol.predict(obs)
+    assert not pol.last_info["saturated"]
+    _, _, _, _, info = env.step(action)
+    assert info["state"][3] == pytest.approx(v_c, abs=1e-5)
+    assert info["state"][4] == pytest.approx(w_c, abs=1e-5)
+
+
+def test_recovers_into_the_corridor_on_recovery_line_and_stays():
+    env = make("recovery_line")
+    res = run_episode(env, KanayamaPolicy.from_env(env, gains="torque_limited"), seed=0)
+    d_safe = env.unwrapped.params.d_safe
+    rec = res.metrics["recovery_s"]
+    assert rec is not None and rec < 2.0
+    after = res.log.t > rec
+    assert np.all(np.abs(res.log.e_lat[after]) <= d_safe)
+    assert res.metrics["latP95"] < d_safe
+    assert np.all(np.abs(res.log.action) <= 1.0)
+
+
+def test_published_gains_stay_within_the_torque_limit():
+    env = make("recovery_line", n_samples=60)
+    pol = KanayamaPolicy.from_env(env)
+    res = run_episode(env, pol, seed=0)
+    assert np.all(np.abs(res.log.torque) <= env.unwrapped.params.torque_limit + 1e-9)
+    assert any(i["saturated"] for i in res.log.policy_info)  # the published gains saturate here
+    assert all(np.isfinite(i["solve_time_s"]) for i in res.log.policy_info)
+
+
+def test_batch_matches_single():
+    env = make("recovery_circle")
+    pol = KanayamaPolicy.from_env(env)
+    obs0, _ = env.reset(seed=0)
+    obs1, *_ = env.step(np.array([0.3, -0.2]))
+    batch, _ = pol.predict(np.stack([obs0, obs1]))
+    assert isinstance(pol.last_info, list) and len(pol.last_info) == 2
+    np.testing.assert_array_equal(batch[0], pol.predict(obs0)[0])
+    np.testing.assert_array_equal(batch[1], pol.predict(obs1)[0])
+
+
+def test_bad_input():
+    env = make()
+    with pytest.raises(ValueError, match="gains"):
+        KanayamaPolicy.from_env(env, gains="tuned")
+    with pytest.raises(ValueError, match="k_y"):
+        KanayamaPolicy.from_env(env, k_y=-1.0)
+    with pytest.raises(ValueError, match="obs_frame"):
+        KanayamaPolicy.from_env(make(obs_frame="robot"))
+    pol = KanayamaPolicy.from_env(env)
+    with pytest.raises(ValueError, match="observation"):
+        pol.predict(np.zeros(5))
+    obs, _ = env.reset(seed=0)
+    obs = obs.copy()
+    obs[0] = np.nan
+    action, _ = pol.predict(obs)
+    assert np.all(action == 0.0) and pol.last_info["fallback"]
