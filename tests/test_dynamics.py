@@ -6,7 +6,6 @@ import math
 
 import casadi as ca
 import numpy as np
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -110,14 +109,17 @@ def test_step_does_not_mutate_inputs_and_returns_float64():
 def test_inverse_dynamics_inverts_forward_dynamics(v_dot, w_dot, p):
     tau = dynamics.inverse_dynamics(v_dot, w_dot, p)
     assert tau.shape == (2,)
+    # tau_r +- tau_l cancel when one term dominates: round-off scales with both terms
+    lin, rot = p.mass * abs(v_dot), p.inertia / p.half_track * abs(w_dot)
+    tol_tau = 1e-14 * p.wheel_radius * (lin + rot) + 1e-300
     # [1.14-1.15]: m v_dot = (tau_r + tau_l)/r, I w_dot = L (tau_r - tau_l)/r
-    assert p.mass * v_dot == pytest.approx((tau[0] + tau[1]) / p.wheel_radius, rel=1e-12, abs=1e-9)
-    assert p.inertia * w_dot == pytest.approx(p.half_track * (tau[0] - tau[1]) / p.wheel_radius,
-                                              rel=1e-12, abs=1e-9)
+    assert abs(p.mass * v_dot - (tau[0] + tau[1]) / p.wheel_radius) <= 4 * tol_tau / p.wheel_radius
+    assert abs(p.inertia * w_dot - p.half_track * (tau[0] - tau[1]) / p.wheel_radius) <= (
+        4 * tol_tau * p.half_track / p.wheel_radius)
     # through the discrete model: (v+ - v)/T_s = v_dot, (w+ - w)/T_s = w_dot
     d = dynamics.derivatives([0.0, 0.0, 0.0, 0.0, 0.0], tau, p, math.cos, math.sin)
-    assert d[3] == pytest.approx(v_dot, rel=1e-12, abs=1e-12)
-    assert d[4] == pytest.approx(w_dot, rel=1e-12, abs=1e-12)
+    assert abs(d[3] - v_dot) <= 4 * tol_tau / (p.mass * p.wheel_radius)
+    assert abs(d[4] - w_dot) <= 4 * tol_tau * p.half_track / (p.inertia * p.wheel_radius)
 
 
 def test_inverse_dynamics_by_hand_and_vectorised():

@@ -18,6 +18,7 @@ from corridor_env import dynamics
 from corridor_env.costs import get_parameter_set, quadratic, slack
 from corridor_env.env import GLOBAL_HEADER, PREVIEW_COLUMNS, ROBOT_HEADER, CorridorTrackingEnv
 from corridor_env.geometry import chord_headings, tracking_errors, wrap_angle
+from corridor_env.paths import ReferencePath
 
 REQUIRED_INFO = {"k", "t", "e_lat", "e_lon", "e_psi", "violation", "cost", "slack", "collision",
                  "state", "reference", "torque", "stage_cost"}
@@ -309,9 +310,25 @@ def test_observation_alone_gives_the_corridor_errors():
     assert e_psi == pytest.approx(info["e_psi"], abs=2e-5)
 
 
-@pytest.mark.parametrize("scenario", ["recovery_circle", "hardware_line"])
-def test_robot_frame_observation(scenario):
-    g, r = make(scenario=scenario), make(scenario=scenario, obs_frame="robot")
+class SpeedingUpCircle(ReferencePath):
+    """A user path with non-zero feed-forward torques: a circle run at increasing speed."""
+
+    def evaluate(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=np.float64)
+        phi = 0.1 * t + 0.05 * t**2          # omega = 0.1 + 0.1 t, omega_dot = 0.1
+        out = np.zeros((t.size, 7))
+        out[:, 0], out[:, 1] = 2.0 * np.cos(phi), 2.0 * np.sin(phi)
+        out[:, 2] = phi + np.pi / 2
+        out[:, 3] = 2.0 * (0.1 + 0.1 * t)
+        out[:, 4] = 0.1 + 0.1 * t
+        out[:, 5], out[:, 6] = 0.2, 0.1
+        return out
+
+
+@pytest.mark.parametrize("scenario,path", [("recovery_circle", None), ("hardware_line", None),
+                                           ("recovery_circle", SpeedingUpCircle())])
+def test_robot_frame_observation(scenario, path):
+    g, r = make(scenario=scenario, path=path), make(scenario=scenario, path=path, obs_frame="robot")
     og, ig = g.reset(seed=0)
     orb, ir = r.reset(seed=0)
     lim = g.unwrapped.params.torque_limit
@@ -331,6 +348,8 @@ def test_robot_frame_observation(scenario):
             assert np.all(np.abs(rr[:, 2]) <= math.pi)
             np.testing.assert_allclose(rr[:, 3:5], rg[:, 3:5], rtol=1e-6)
             np.testing.assert_allclose(rr[:, 5:], rg[:, 5:] / lim, rtol=1e-6, atol=1e-9)
+            if path is not None:
+                assert np.all(np.abs(rg[:, 5:]) > 1.0)    # the torque scaling is exercised
         og, _, _, _, ig = g.step(a)
         orb, _, _, _, ir = r.step(a)
 
