@@ -48,8 +48,10 @@ def test_numpy_scalars_are_accepted_and_stored_as_float():
 
 @pytest.mark.parametrize("width", [1.2, 1.3, 5.0])
 def test_robot_as_wide_as_the_aisle_or_wider_raises(width):
-    with pytest.raises(ValueError, match="robot_width"):
+    with pytest.raises(ValueError, match=r"robot_width .* must be smaller than aisle_width"):
         RobotParams(robot_width=width)
+    with pytest.raises(ValueError, match=r"robot_width .* must be smaller than aisle_width"):
+        RobotParams(robot_width=width, safety_margin=0.0)
 
 
 @pytest.mark.parametrize("margin", [0.1, 0.2])
