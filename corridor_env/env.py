@@ -97,7 +97,10 @@ class CorridorTrackingEnv(gym.Env):
     reference heading, heading ``theta_ref(0) + initial_heading_error``, ``v = v_ref(0)``,
     ``omega = omega_ref(0)`` (SPEC §3). Initial errors come, in priority order, from
     ``reset(options=...)``, from uniform draws of ``self.np_random`` when ``initial_error_range``
-    is set, and from the scenario.
+    is set, and from the scenario. ``theta_ref(0)`` here is the analytic tangent [3.3]; the errors
+    in ``info`` use the chord heading [2.6], so on a circle the reset reports
+    ``e_lat = e_lat,0 cos(omega T_s / 2)`` (within 2e-6 m of ``e_lat,0`` on the paper's circles)
+    and ``e_psi = e_psi,0 - omega T_s / 2`` (exact with ``heading_reference="tangent"``).
 
     ## Episode End
 
@@ -182,7 +185,7 @@ class CorridorTrackingEnv(gym.Env):
         if heading_reference not in HEADING_REFERENCES:
             raise ValueError(
                 f"heading_reference must be one of {HEADING_REFERENCES}, got {heading_reference!r}")
-        if not math.isfinite(reward_scale) or reward_scale <= 0:
+        if _finite("reward_scale", reward_scale) <= 0:
             raise ValueError(f"reward_scale must be positive and finite, got {reward_scale!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "

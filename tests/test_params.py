@@ -111,6 +111,7 @@ def test_env_rejects_unknown_kwargs_naming_them(kwargs, name):
     ({"parameter_set": "lab"}, "parameter_set"),
     ({"reward_scale": 0.0}, "reward_scale"),
     ({"reward_scale": math.nan}, "reward_scale"),
+    ({"reward_scale": "big"}, "reward_scale"),
     ({"render_mode": "ansi"}, "render_mode"),
     ({"n_samples": 1}, "n_samples"),
     ({"n_samples": 10.5}, "n_samples"),
