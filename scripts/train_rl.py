@@ -164,6 +164,7 @@ def plot_curve(csv_path: Path, png_path: Path, title: str) -> None:
     axes[0].plot(ts, col("train_ep_reward"), label="train (random paths, 10 s)")
     axes[0].plot(ts, col("eval_reward"), label="eval (recovery, 31.5 s)")
     axes[0].set_ylabel("episode reward  -Σ log(1+cost)")
+    axes[0].set_yscale("symlog", linthresh=10.0)
     for name in EVAL_SCENARIOS:
         axes[1].plot(ts, col(f"{name}_latP95"), label=name)
         axes[2].plot(ts, col(f"{name}_viol_pct"), label=name)
@@ -197,7 +198,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--hp", action="append", default=[], metavar="KEY=JSON",
                     help="override a model hyperparameter, e.g. --hp learning_starts=100 (recorded)")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--replot", action="store_true", help="only redraw DIR/curve.png from DIR/curve.csv")
     args = ap.parse_args(argv)
+    if args.replot:
+        rec = json.loads((args.out / "hyperparams.json").read_text())
+        plot_curve(args.out / "curve.csv", args.out / "curve.png",
+                   f"{rec['algo'].upper()} on CorridorTracking-v0 (seed {rec['seed']}, "
+                   f"{rec['timesteps_done']} steps, {rec['wall_s'] / 60:.1f} min)")
+        return 0
     if args.timesteps < 1 or args.n_envs < 1 or args.horizon < 1 or args.n_samples < 2:
         ap.error("timesteps, n-envs, horizon must be positive and n-samples >= 2")
 
