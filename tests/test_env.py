@@ -438,3 +438,38 @@ def test_rgb_array_render():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         assert CorridorTrackingEnv().render() is None
+
+
+def _naive_obs(env) -> np.ndarray:
+    """The observation written the straightforward way (the layout table of the env docstring)."""
+    base = env.unwrapped
+    X = base.state
+    states, torques = base.reference_window()
+    rows = np.concatenate([states, torques], axis=1)
+    rows[:, 0] -= X[0]
+    rows[:, 1] -= X[1]
+    rows[:, 2] -= X[2]
+    info = base._info(base._errors(), 0.0)
+    if base.obs_frame == "global":
+        header = [wrap_angle(X[2]), X[3], X[4], info["e_lat"], info["e_lon"], info["e_psi"]]
+    else:
+        c, s = math.cos(X[2]), math.sin(X[2])
+        dx, dy = rows[:, 0].copy(), rows[:, 1].copy()
+        rows[:, 0] = c * dx + s * dy
+        rows[:, 1] = -s * dx + c * dy
+        rows[:, 2] = np.pi - np.mod(np.pi - rows[:, 2], 2.0 * np.pi)
+        rows[:, 5:] /= base.params.torque_limit
+        header = [c, s, X[3], X[4], info["e_lat"], info["e_lon"], info["e_psi"]]
+    return np.concatenate([np.array(header), rows.ravel()]).astype(np.float32)
+
+
+@pytest.mark.parametrize("frame", ["global", "robot"])
+@pytest.mark.parametrize("scenario,path", [("recovery_circle", None), ("hardware_line", None),
+                                           ("recovery_circle", SpeedingUpCircle())])
+def test_fast_observation_equals_the_straightforward_one(frame, scenario, path):
+    """The optimised env.step (buffers, in-place ufuncs) produces the same float32 observation."""
+    env = make(scenario=scenario, path=path, obs_frame=frame, initial_heading_error=3.0)
+    obs, _ = env.reset(seed=0)
+    for a in random_actions(60, seed=6, scale=1.5):
+        np.testing.assert_array_equal(obs, _naive_obs(env))
+        obs, _, _, _, _ = env.step(a)
