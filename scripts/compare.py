@@ -12,9 +12,11 @@ and initial state, their own observation layout.
 
 Writes ``comparison.json`` as ``{scenario: {controller: {metric: value, "action_ms": median compute
 per action, ...}}}``, ``comparison.md`` and ``e_lat_<scenario>.png`` (lateral error over time).
-Extra keys per entry: ``wall_pct`` (% of samples with the centre beyond the wall clearance
-W_aisle/2 - W_robot/2, i.e. a heading-aligned body touches the aisle wall), ``fallback_pct`` (% of
-steps where the controller reported a fallback), ``n_episodes``; multi-IC entries add ``<metric>_std``.
+The body metrics ``clearance_min`` / ``body_collision_pct`` of ``corridor_env.metrics`` are
+tabulated when the metrics module provides them. Extra keys per entry: ``wall_pct`` (% of samples
+with the centre beyond the wall clearance W_aisle/2 - W_robot/2, i.e. a heading-aligned body
+touches the aisle wall), ``fallback_pct`` (% of steps where the controller reported a fallback),
+``n_episodes``; multi-IC entries add ``<metric>_std`` and ``never_recovered`` (episode count).
 Episodes run in parallel over ``--n-jobs`` processes (joblib).
 """
 
@@ -37,8 +39,8 @@ VARIANTS = ("standard", "hard", "soft_fixed", "soft_no_adaptive", "improved")
 KANAYAMA = {"kanayama": "kanayama1990", "kanayama_tl": "torque_limited"}
 #: Floating-point tolerance on the wall clearance (scenarios start exactly at |e_lat,0| = 0.10 m).
 _WALL_TOL = 1e-6
-TABLE_KEYS = ("latP95", "latMax", "lonP95", "psiP95", "viol_pct", "recovery_s", "wall_pct", "fallback_pct",
-              "action_ms")
+TABLE_KEYS = ("latP95", "latMax", "lonP95", "psiP95", "viol_pct", "recovery_s", "wall_pct", "clearance_min",
+              "body_collision_pct", "fallback_pct", "action_ms")
 
 
 def episodes_of(scenario: str) -> tuple[str, dict[str, Any], list[dict[str, Any] | None]]:
@@ -141,7 +143,7 @@ def _fmt(value: Any, key: str) -> str:
         return "never" if key == "recovery_s" else "—"
     if isinstance(value, float) and not math.isfinite(value):
         return "—"
-    if key in ("viol_pct", "wall_pct", "fallback_pct"):
+    if key in ("viol_pct", "wall_pct", "fallback_pct", "body_collision_pct"):
         return f"{value:.1f}"
     if key in ("action_ms", "recovery_s"):
         return f"{value:.2f}"
@@ -165,10 +167,15 @@ def write_markdown(results: dict[str, dict[str, dict[str, Any]]], path: Path, he
             if m.get("fallback_pct", 0.0) > 0:
                 notes.append(f"fallback on {m['fallback_pct']:.1f}% of steps")
             if m.get("wall_pct", 0.0) > 0:
-                notes.append(f"**leaves the aisle** ({m['wall_pct']:.1f}% of samples beyond the "
-                             "wall clearance)")
-            elif m.get("viol_pct", 0.0) > 0 and (m.get("recovery_s") is None or m.get("never_recovered")):
-                notes.append("does not get back into the corridor")
+                notes.append(f"**leaves the aisle** (centre beyond the wall clearance on "
+                             f"{m['wall_pct']:.1f}% of samples)")
+            if (m.get("body_collision_pct") or 0.0) > 0:
+                notes.append(f"**body through the wall** on {m['body_collision_pct']:.1f}% of samples")
+            if m.get("never_recovered"):
+                notes.append(f"{m['never_recovered']}/{m['n_episodes']} episodes never get back into "
+                             "the corridor")
+            elif m.get("n_episodes") == 1 and m.get("recovery_s") is None:
+                notes.append("never gets back into the corridor")
             lines.append(f"| {ctrl} | " + " | ".join(cells) + " | " + "; ".join(notes) + " |")
         lines.append("")
     path.write_text("\n".join(lines) + "\n")
@@ -262,7 +269,9 @@ def main(argv: list[str] | None = None) -> int:
               + f"`  \nWall time {time.time() - t0:.0f} s on {args.n_jobs} processes. Lengths in m, angles "
               "in rad; multi-IC rows are mean ± std over the ten SPEC §5 pairs. action_ms: median compute "
               "per action (NMPC solve, network inference, control law), noisy on a shared machine. "
-              "wall_pct: % of samples with |e_lat| beyond the wall clearance (0.10 m).\n\nRL models: "
+              "wall_pct: % of samples with the centre's |e_lat| beyond the wall clearance (0.10 m); "
+              "clearance_min / body_collision_pct: the rectangular body's smallest wall distance and "
+              "% of samples with the body through a wall (corridor_env.metrics).\n\nRL models: "
               + (", ".join(f"{k} = `{v}`" for k, v in rl_dirs.items()) or "none"))
     write_markdown(results, args.out / "comparison.md", header)
     for s in scenarios:
