@@ -44,6 +44,7 @@ log = logging.getLogger("reproduce_paper")
 SINGLE_SCENARIOS = ("nominal_line", "nominal_circle", "recovery_line", "recovery_circle",
                     "hardware_line", "hardware_circle")
 MULTI_SCENARIOS = tuple(MULTI_IC_STUDIES)
+ZOOM_SAMPLES = 80  # trajectory panels show the first 4 s
 
 
 @dataclass(frozen=True)
@@ -182,10 +183,16 @@ def plot_single(table: str, rows: list[JobResult], out: Path) -> None:
     ax.plot(ref_states[:, 0], ref_states[:, 1], color="0.5", lw=0.8, label="reference")
     for r in rows:
         ax.plot(r.series["x"], r.series["y"], lw=1.2, label=_label(r))
+    # Zoom on the first seconds, where the recovery happens: at full scale the 0.1 m band is invisible.
+    zoom = ref_states[: min(n, ZOOM_SAMPLES), :2]
+    lo, hi = zoom.min(axis=0) - 0.4, zoom.max(axis=0) + 0.4
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"{table}: trajectory (walls black, ±d_safe green)")
+    ax.set_title(f"{table}: first {ZOOM_SAMPLES * base.params.dt:.0f} s of the trajectory "
+                 "(walls black, ±d_safe green)", fontsize=9)
     ax.legend(fontsize=8)
     for ax, key, unit in ((axes[0, 1], "e_lat", "m"), (axes[1, 0], "e_lon", "m"),
                           (axes[1, 1], "e_psi", "rad")):
@@ -234,7 +241,8 @@ def _label(r: JobResult) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("results/paper"), help="output directory")
     parser.add_argument("--jobs", type=int, default=2, help="parallel worker processes (default 2)")
     parser.add_argument("--solver", default="sqp", help="NMPC solver (default: the fast default; 'ipopt')")
