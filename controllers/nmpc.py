@@ -49,6 +49,7 @@ logger = logging.getLogger(__name__)
 
 ROW = STATE_DIM + ACTION_DIM  # one reference sample in P: state then feed-forward torque
 HEADER = 6  # global observation header: theta, v, omega, e_lat, e_lon, e_psi
+FOOTPRINT_SMOOTHING = 1e-3  # m, smooth corner maximum of the ``footprint`` variant
 
 
 def _shift_index(blocks: list[tuple[int, int, int]], n: int) -> np.ndarray:
@@ -147,20 +148,28 @@ class NLPProblem:
             lbg_cor, ubg_cor = [-d] * (N - 1), [d] * (N - 1)
             cor_block = (n_dyn, N - 1, 1)
         elif s.variant == "footprint":
-            # Beyond the paper: each body corner's offset from the centreline (osculating-circle
+            # Beyond the paper: the body corners' offsets from the centreline (osculating-circle
             # walls at reference i, corridor_env.footprint.aisle_offset) within W_aisle/2 - d_margin
-            # + S_i, one slack per step shared by the corners, the improved penalty.
+            # + S_i, one slack per step, the improved penalty. For |e_psi| < 90 deg only the two left
+            # corners can reach the left wall (and the right ones the right wall); their maximum is
+            # taken smoothly, max(a, b) <= (a + b)/2 + sqrt(((a - b)/2)^2 + eps^2) <= max + eps, so
+            # there are two smooth rows per step, as for the centre line (eight corner rows made
+            # degenerate QPs for sqpmethod/qrqp). eps = 1 mm makes the rows conservative by <= 1 mm.
             bound = 0.5 * p.aisle_width - p.safety_margin
+            eps2 = FOOTPRINT_SMOOTHING ** 2
             for i in range(N):
                 v_r, w_r = ref[i][3], ref[i][4]
                 kappa = w_r * v_r / (v_r * v_r + 1e-9)  # omega_ref / v_ref, safe at v_ref = 0
-                for cx, cy in body_points(X[i][0], X[i][1], X[i][2], p.robot_length, p.robot_width,
-                                          ca.cos, ca.sin):
-                    off = aisle_offset(cx - ref[i][0], cy - ref[i][1], headings[i], kappa,
-                                       ca.cos, ca.sin, ca.sqrt)
-                    g_cor += [off - S[i], -off - S[i]]
-            lbg_cor, ubg_cor = [-np.inf] * (8 * N), [bound] * (8 * N)
-            cor_block = (n_dyn, N, 8)
+                off = [aisle_offset(cx - ref[i][0], cy - ref[i][1], headings[i], kappa,
+                                    ca.cos, ca.sin, ca.sqrt)
+                       for cx, cy in body_points(X[i][0], X[i][1], X[i][2], p.robot_length,
+                                                 p.robot_width, ca.cos, ca.sin)]
+                left = (off[0], off[3])                # front-left, rear-left (CORNER_SIGNS order)
+                right = (-off[1], -off[2])             # front-right, rear-right, towards the right
+                for a, b in (left, right):
+                    g_cor.append(0.5 * (a + b) + ca.sqrt(0.25 * (a - b) ** 2 + eps2) - S[i])
+            lbg_cor, ubg_cor = [-np.inf] * (2 * N), [bound] * (2 * N)
+            cor_block = (n_dyn, N, 2)
         elif s.soft:
             for i in range(N):  # |e_lat,i| <= d_safe + S_i [2.10]
                 g_cor += [e_lat[i] - S[i], -e_lat[i] - S[i]]
@@ -195,7 +204,7 @@ class NLPProblem:
                                 [ca.vertcat(sol["x"], sol["lam_x"], sol["lam_g"], e_max)])
 
     def initial_guess(self, P: np.ndarray) -> np.ndarray:
-        """Cold start: the clipped feed-forward torques, zero slack, their state rollout."""
+        """Cold start: the clipped feed-forward torques, their state rollout, feasible slacks."""
         N, p = self.N, self.settings.params
         rows = P[STATE_DIM:].reshape(N + 1, ROW)
         tau = np.clip(rows[:N, STATE_DIM:], -p.torque_limit, p.torque_limit)
@@ -207,6 +216,10 @@ class NLPProblem:
                 X = step(X, tau[i], p)
                 o = self.state_offset + STATE_DIM * i
                 w[o:o + STATE_DIM] = X
+        if self.settings.soft:
+            # slacks that make the guess feasible: S_i = max(0, |e_lat,i| - d_safe)
+            e = self.lateral(w, P).full().ravel()
+            w[ACTION_DIM * N:ACTION_DIM * N + N] = np.maximum(np.abs(e) - p.d_safe, 0.0)
         return w
 
     def fixed_lateral_errors(self, P: np.ndarray) -> tuple[float, float]:

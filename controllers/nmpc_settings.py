@@ -16,6 +16,11 @@ SHOOTING = ("single", "multiple")
 OVERRIDES = ("horizon", "Q", "R", "Q_T", "rho_base", "gamma", "lambda_lin", "shooting",
              "max_iter", "tol")
 _PENALTY_FIELDS = ("rho_base", "gamma", "lambda_lin")
+#: Variants beyond the paper (issue 5): ``footprint`` softens the four body corners against the
+#: aisle walls (``W_aisle/2 - d_margin``) with the ``improved`` penalty, instead of the centre line.
+EXTRA_VARIANTS: tuple[str, ...] = ("footprint",)
+ALL_VARIANTS: tuple[str, ...] = VARIANTS + EXTRA_VARIANTS
+_SOFT = SOFT_VARIANTS + EXTRA_VARIANTS
 
 
 @dataclass(frozen=True)
@@ -23,7 +28,8 @@ class NMPCSettings:
     """Everything that defines one NMPC controller; the NLP is built from this alone.
 
     Attributes:
-        variant: one of ``standard``, ``hard``, ``soft_fixed``, ``soft_no_adaptive``, ``improved``.
+        variant: one of ``standard``, ``hard``, ``soft_fixed``, ``soft_no_adaptive``, ``improved``,
+            or ``footprint`` (beyond the paper: body corners against the walls, ``improved`` penalty).
         params: the prediction model's robot parameters (the env's own).
         weights: Q, R, Q_T of the cost [2.3].
         penalty: slack penalty [2.11-2.13] for the soft variants, ``None`` for standard/hard.
@@ -52,10 +58,10 @@ class NMPCSettings:
     parameter_set: str = "simulation"
 
     def __post_init__(self) -> None:
-        if self.variant not in VARIANTS:
-            raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
-        if (self.penalty is None) == (self.variant in SOFT_VARIANTS):
-            raise ValueError(f"penalty must be given exactly for the soft variants {SOFT_VARIANTS}; "
+        if self.variant not in ALL_VARIANTS:
+            raise ValueError(f"variant must be one of {ALL_VARIANTS}, got {self.variant!r}")
+        if (self.penalty is None) == (self.variant in _SOFT):
+            raise ValueError(f"penalty must be given exactly for the soft variants {_SOFT}; "
                              f"variant {self.variant!r} got penalty={self.penalty!r}")
         if (not isinstance(self.horizon, int) or isinstance(self.horizon, bool)
                 or self.horizon < 2):
@@ -68,8 +74,8 @@ class NMPCSettings:
 
     @property
     def soft(self) -> bool:
-        """True for the slack-softened corridor variants."""
-        return self.variant in SOFT_VARIANTS
+        """True for the slack-softened corridor variants (``footprint`` included)."""
+        return self.variant in _SOFT
 
     @property
     def has_corridor(self) -> bool:
@@ -86,13 +92,13 @@ def settings_from_env(env: Any, variant: str = "improved", solver: str = "sqp",
     """Settings for ``variant`` from an env: its robot parameters, horizon, paper parameter set and
     heading reference, with explicit overrides (names in :data:`OVERRIDES`)."""
     base = env.unwrapped
-    if variant not in VARIANTS:
-        raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+    if variant not in ALL_VARIANTS:
+        raise ValueError(f"variant must be one of {ALL_VARIANTS}, got {variant!r}")
     unknown = sorted(set(overrides) - set(OVERRIDES))
     if unknown:
         raise ValueError(f"unknown override(s) {unknown}; valid overrides: {list(OVERRIDES)}")
     pset = base.parameter_set
-    penalty = pset.penalty(variant)
+    penalty = pset.penalty("improved" if variant == "footprint" else variant)
     pen_kw = {k: overrides[k] for k in _PENALTY_FIELDS if k in overrides}
     if pen_kw:
         if penalty is None:

@@ -134,3 +134,24 @@ def test_runner_reports_body_metrics():
     assert res.metrics["clearance_min"] == pytest.approx(res.log.wall_clearance.min())
     assert res.metrics["body_collision_pct"] == pytest.approx(
         100 * np.mean(res.log.wall_clearance < 0))
+
+
+def test_footprint_variant_keeps_the_body_in_where_improved_swings_a_corner_out():
+    """Recovery on the circle (start 0.10 m off, body touching the wall): the improved variant's
+    heading swing carries a corner through the wall while its centre stays off the wall; the
+    footprint variant, constraining the corners, keeps the body in (within the 1 mm smoothing)."""
+    from controllers import NMPCPolicy
+    from controllers.nmpc_settings import settings_from_env
+    from corridor_env.costs import SIMULATION
+    from corridor_env.runner import run_episode
+
+    env = CorridorTrackingEnv("recovery_circle", n_samples=120)
+    assert settings_from_env(env, "footprint").penalty == SIMULATION.penalty("improved")
+    res = {v: run_episode(env, NMPCPolicy.from_env(env, variant=v), seed=0)
+           for v in ("improved", "footprint")}
+    imp, fp = res["improved"], res["footprint"]
+    assert np.max(np.abs(imp.log.e_lat)) <= P.wall_clearance + 1e-9      # the centre never hits a wall
+    assert np.max(np.abs(imp.log.e_psi)) > 0.1                            # ... but the heading swings
+    assert imp.metrics["clearance_min"] < -0.03 and imp.metrics["body_collision_pct"] > 0
+    assert fp.metrics["clearance_min"] > -2e-3
+    assert all(i["success"] for i in fp.log.policy_info)
