@@ -68,18 +68,19 @@ class JobResult:
     series: dict[str, np.ndarray] = field(default_factory=dict)
 
 
-def build_jobs() -> list[Job]:
-    """All episodes of the study, from the scenario data."""
+def build_jobs(n_samples: int | None = None) -> list[Job]:
+    """All episodes of the study, from the scenario data (``n_samples`` shortens every episode)."""
+    extra = {} if n_samples is None else {"n_samples": n_samples}
     jobs: list[Job] = []
     for name in SINGLE_SCENARIOS:
         scen = SCENARIOS[name]
         for ctrl in scen.controllers:
-            jobs.append(Job(name, ctrl, {"scenario": name}))
+            jobs.append(Job(name, ctrl, {"scenario": name, **extra}))
     for table, (base, path_overrides) in MULTI_IC_STUDIES.items():
         scen = SCENARIOS[base]
         for ctrl in scen.controllers:
             for i, (e_lat, e_psi) in enumerate(MULTI_IC_PAIRS):
-                jobs.append(Job(table, ctrl, {"scenario": base, **path_overrides},
+                jobs.append(Job(table, ctrl, {"scenario": base, **path_overrides, **extra},
                                 {"initial_lateral_error": e_lat, "initial_heading_error": e_psi}, i))
     return jobs
 
@@ -164,7 +165,7 @@ def tables_markdown(tables: dict[str, dict[str, Any]], solver: str) -> str:
 def plot_single(table: str, rows: list[JobResult], out: Path) -> None:
     """Trajectory in the corridor and the three errors over time, all controllers overlaid."""
     scen = SCENARIOS[table]
-    env = gym.make("CorridorTracking-v0", scenario=table)
+    env = gym.make("CorridorTracking-v0", **rows[0].job.env_kwargs)
     base = env.unwrapped
     d_safe = base.params.d_safe
     n = base.n_samples
@@ -188,7 +189,7 @@ def plot_single(table: str, rows: list[JobResult], out: Path) -> None:
     lo, hi = zoom.min(axis=0) - 0.4, zoom.max(axis=0) + 0.4
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
-    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(f"{table}: first {ZOOM_SAMPLES * base.params.dt:.0f} s of the trajectory "
@@ -248,19 +249,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--solver", default="sqp", help="NMPC solver (default: the fast default; 'ipopt')")
     parser.add_argument("--only", nargs="*", default=None,
                         help="restrict to these table keys (e.g. recovery_line multi_ic_circle)")
+    parser.add_argument("--n-samples", type=int, default=None,
+                        help="shorten every episode to this many samples (smoke runs; not the paper's study)")
     args = parser.parse_args(argv)
     if args.jobs < 1:
         parser.error("--jobs must be at least 1")
+    if args.n_samples is not None and args.n_samples < 2:
+        parser.error("--n-samples must be at least 2")
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     args.out.mkdir(parents=True, exist_ok=True)
-    jobs = build_jobs()
+    jobs = build_jobs(args.n_samples)
     if args.only:
         unknown = set(args.only) - set(SINGLE_SCENARIOS + MULTI_SCENARIOS)
         if unknown:
             parser.error(f"unknown --only keys {sorted(unknown)}")
         jobs = [j for j in jobs if j.table in args.only]
     # Longest jobs first keeps both workers busy to the end.
-    jobs.sort(key=lambda j: -SCENARIOS[j.env_kwargs["scenario"]].n_samples)
+    jobs.sort(key=lambda j: -j.env_kwargs.get("n_samples", SCENARIOS[j.env_kwargs["scenario"]].n_samples))
     t0 = time.perf_counter()
     results: list[JobResult] = list(tqdm(
         Parallel(n_jobs=args.jobs, return_as="generator")(delayed(run_job)(j, args.solver) for j in jobs),
