@@ -14,8 +14,9 @@ Gains, two documented choices (``gains=``), neither tuned on any result:
 * ``"kanayama1990"`` (default): the paper's simulation values K_x = 10 1/s, K_y = 64 1/m²,
   K_θ = 16 1/m (critical damping of the linearised lateral loop, K_y = K_θ²/4). On this robot
   (200 kg, 59.33 kg·m², ±50 N·m) they demand far more yaw acceleration than the torque limit gives
-  (peak ω̇ demand ≈ 64 rad/s² for a 0.1 m offset vs ω̇_max = 2 L τ_max/(I r) ≈ 6.7 rad/s²); the
-  saturated loop then limit-cycles on the line scenarios. Reported as such, not hidden.
+  (on recovery_line ω_c = v_r K_y e_0 = 3.2 rad/s at once, i.e. ≈ 64 rad/s² through the deadbeat
+  inner loop, vs ω̇_max = 2 L τ_max/(I r) ≈ 6.7 rad/s²); the saturated loop then limit-cycles on
+  the line scenarios. Reported as such, not hidden.
 * ``"torque_limited"``: Kanayama's structure and critical-damping rule (K_θ = 2 √K_y, K_x as
   published) with the lateral natural frequency ω_n = v_r √K_y set from the actuator limit: the
   linearised critically damped lateral response from an offset e_0 needs a peak yaw acceleration
