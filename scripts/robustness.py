@@ -144,7 +144,13 @@ def run_task(cond: Condition, controller: str, seeds: list[int], n_samples: int 
     env_kw = {**cond.env_kwargs, "initial_error_range": IC_RANGE}
     if n_samples is not None:
         env_kw["n_samples"] = n_samples
-    env, policy = _policy_and_env(controller, rl_dirs, cond, env_kw)
+    try:
+        env, policy = _policy_and_env(controller, rl_dirs, cond, env_kw)
+    except Exception as exc:  # noqa: BLE001 - e.g. an RL model being rewritten: record it
+        return {"axis": cond.axis, "level": cond.level, "label": cond.label, "condition": cond.key,
+                "signature": cond.signature, "controller": controller,
+                "episodes": [{"seed": s, "error": f"{type(exc).__name__}: {exc}"} for s in seeds],
+                "task_s": time.perf_counter() - t0}
     episodes = []
     for seed in seeds:
         if hasattr(policy, "reset"):
