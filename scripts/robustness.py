@@ -217,10 +217,13 @@ def aggregate(tasks: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 # ---------------------------------------------------------------------------- outputs
+_LENGTHS = ("latP95", "latMax", "lonP95", "clearance_min")  # shown in mm
+
+
 def _cell(s: dict[str, Any], metric: str) -> str:
     if s["mean"] is None:
         return "n/a"
-    scale, fmt = ((1e3, "{:.1f}") if metric in ("latP95", "latMax", "lonP95", "clearance_min")
+    scale, fmt = ((1e3, "{:.1f}") if metric in _LENGTHS
                   else (1.0, "{:.2f}") if metric in ("viol_pct", "body_collision_pct", "t_ms", "fallback_pct")
                   else (1.0, "{:.3f}"))
     text = fmt.format(scale * s["mean"])
@@ -273,13 +276,15 @@ def plot(results: list[dict[str, Any]], controllers: list[str], out: Path) -> li
             rows, key=lambda r: (str(type(r["level"])), r["level"]))))
         fig, axs = plt.subplots(1, 4, figsize=(17, 3.8))
         for ax, metric in zip(axs, ("clearance_min", "body_collision_pct", "latP95", "t_ms"), strict=True):
+            scale = 1e3 if metric in _LENGTHS else 1.0
             for i, ctrl in enumerate(controllers):
                 by = {r["label"]: r["metrics"][metric] for r in rows if r["controller"] == ctrl}
                 xs = np.arange(len(labels)) + (i - len(controllers) / 2) * 0.04
                 ys = [by[lab]["mean"] if lab in by and by[lab]["mean"] is not None else np.nan
                       for lab in labels]
                 es = [by[lab]["ci95"] or 0.0 if lab in by else 0.0 for lab in labels]
-                ax.errorbar(xs, ys, yerr=es, marker="o", ms=3, capsize=2, label=ctrl)
+                ax.errorbar(xs, scale * np.asarray(ys), yerr=scale * np.asarray(es), marker="o", ms=3,
+                            capsize=2, label=ctrl)
             if metric == "clearance_min":
                 ax.axhline(0.0, color="k", lw=0.8)
             ax.set_xticks(range(len(labels)), labels, rotation=20, fontsize=8)
@@ -298,7 +303,8 @@ def plot(results: list[dict[str, Any]], controllers: list[str], out: Path) -> li
         for r in results:
             mean = r["metrics"][metric]["mean"]
             if mean is not None:
-                grid[controllers.index(r["controller"]), conds.index(r["condition"])] = mean
+                scale = 1e3 if metric in _LENGTHS else 1.0
+                grid[controllers.index(r["controller"]), conds.index(r["condition"])] = scale * mean
         fig, ax = plt.subplots(figsize=(max(6, 0.6 * len(conds)), 0.45 * len(controllers) + 2))
         im = ax.imshow(grid, aspect="auto", cmap="viridis")
         ax.set_xticks(range(len(conds)), conds, rotation=60, ha="right", fontsize=7)
@@ -349,9 +355,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--axes", nargs="+", default=None, help="subset of the axes")
     parser.add_argument("--models", type=Path, default=ROOT / "models", help="RL model directories")
     parser.add_argument("--n-jobs", type=int, default=-1, help="joblib workers (default: all cores)")
+    parser.add_argument("--replot", action="store_true",
+                        help="only rewrite robustness.md and the plots from OUT/robustness.json")
     parser.add_argument("--backend", default=None, choices=("loky", "dask", "ray"),
                         help="joblib backend (dask: needs a dask.distributed Client; ray: ray installed)")
     args = parser.parse_args(argv)
+    if args.replot:
+        doc = json.loads((args.out / "robustness.json").read_text())
+        write_markdown(doc["results"], doc["meta"], args.out / "robustness.md")
+        plot(doc["results"], doc["meta"]["controllers"], args.out)
+        return 0
     if args.n_ic is not None and args.n_ic < 1:
         parser.error("--n-ic must be positive")
     n_ic = args.n_ic or (3 if args.quick else 50)

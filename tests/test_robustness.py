@@ -73,3 +73,6 @@ def test_sweep_output_schema_on_a_tiny_grid(tmp_path):
     assert "## payload" in md and "## delay" in md and "nmpc_improved" in md and "±" in md
     for name in ("axis_payload.png", "axis_delay.png", "heatmap_body_collision_pct.png"):
         assert (out / name).stat().st_size > 0
+    (out / "robustness.md").unlink()
+    assert rob.main(["--out", str(out), "--replot"]) == 0
+    assert (out / "robustness.md").read_text() == md
