@@ -11,11 +11,13 @@ Two models of the walls, written once here:
   the centreline, with the wall approximated at one reference point by its osculating circle
   (curvature ``kappa = omega_ref / v_ref``). Exact on lines and arcs; ``kappa = 0`` is the local
   straight-wall approximation, where the offset is the lateral error [2.7] of the point.
-* :class:`AisleClearance` (env, truth): the distance of the body's perimeter to the walls of the
-  tube around the actual path, from a dense polyline of the path near the current reference time
-  (spacing <= 1 cm; extrapolated before t = 0 by the path itself). Against straight walls the
-  deepest point is a corner, so on a line this equals :func:`straight_wall_clearance` exactly;
-  on curves the inner wall can touch an edge between corners, so edges are sampled too.
+* :class:`AisleClearance` (env, truth): the distance of the body to the walls of the tube around
+  the actual path. Lines and circles take closed forms (:func:`straight_wall_clearance`: against
+  straight walls the deepest point is a corner; :func:`circle_wall_clearance`: the farthest
+  corner against the outer wall, the nearest edge point against the inner one). Other paths
+  (curving aisles) use a dense polyline of the path near the current reference time (spacing
+  <= 2 cm, extrapolated before t = 0 by the path itself) against the body outline sampled every
+  <= 10 cm (corners included): error below 1 mm on the aisles here (tests compare the forms).
 
 Clearance is the smallest distance from the body to either wall, negative when (part of) the
 body is through a wall (it is then minus the depth of the deepest point).
