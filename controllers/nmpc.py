@@ -17,8 +17,11 @@ Failure handling (never an exception, NaN or out-of-bounds action mid-episode), 
   are violated. They are checked before solving: ``|e_lat,0| > d_safe`` gives status
   ``"infeasible_initial_state"`` (the paper's N/A), ``|e_lat,1| > d_safe`` gives
   ``"infeasible_first_prediction"``; ``success`` is False.
-* A default-solver (sqpmethod) failure is retried once on the same NLP with IPOPT from the same
-  warm start; if that succeeds the step counts as solved (``success`` True, ``fallback`` True,
+* Cold starts (first step of an episode, or after the hard plan was void) are solved by IPOPT on
+  the same NLP: SQP is a local method and fails from poor guesses far outside the corridor
+  (status ``"ipopt (cold start): ..."``, not a fallback). Every warm-started step uses the default
+  solver; a default-solver failure is retried once on the same NLP with IPOPT from the same warm
+  start; if that succeeds the step counts as solved (``success`` True, ``fallback`` True,
   ``fallback_source="ipopt"``).
 * ``hard`` infeasible or failed: the soft problem with the parameter set's ``improved`` penalty
   is solved instead (``fallback_source="soft"``, ``success`` False).
@@ -143,10 +146,12 @@ class NLPProblem:
         cor_block = None
         n_dyn = len(g_dyn)
         if s.variant == "hard":
-            # i = 0 involves only the measured state: checked before solving (see module doc).
-            g_cor = e_lat[1:]
-            lbg_cor, ubg_cor = [-d] * (N - 1), [d] * (N - 1)
-            cor_block = (n_dyn, N - 1, 1)
+            # Rows i = 0, 1 are fixed by the measured state (no input moves x, y before i = 2):
+            # checked before solving (see module doc) and left out of the NLP, where they would be
+            # constant rows (zero Jacobian) in single shooting.
+            g_cor = e_lat[2:]
+            lbg_cor, ubg_cor = [-d] * (N - 2), [d] * (N - 2)
+            cor_block = (n_dyn, N - 2, 1)
         elif s.variant == "footprint":
             # Beyond the paper: the body corners' offsets from the centreline (osculating-circle
             # walls at reference i, corridor_env.footprint.aisle_offset) within W_aisle/2 - d_margin
@@ -187,7 +192,7 @@ class NLPProblem:
         g_blocks = ([(0, N, STATE_DIM)] if n_dyn else []) + ([cor_block] if cor_block else [])
         self.shift_g = _shift_index(g_blocks, self.n_g)
         self.solver = ca.nlpsol(f"nmpc_{s.variant}", s.solver.plugin,
-                                {"x": w, "p": P, "f": J, "g": g}, s.solver.casadi_options())
+                                {"x": w, "p": P, "f": J, "g": g}, s.solver.casadi_options(s.shooting))
         self.lateral = ca.Function("e_lat", [w, P], [ca.vertcat(*e_lat)])
         self.cost = ca.Function("J", [w, P], [J])
         self.constraints = ca.Function("g", [w, P], [g])
@@ -297,7 +302,7 @@ class NMPCPolicy:
         """Controller for ``env`` (its model parameters, horizon, paper parameter set).
 
         Overrides: ``horizon`` (<= the env's), ``Q``, ``R``, ``Q_T``, ``rho_base``, ``gamma``,
-        ``lambda_lin`` (soft variants), ``shooting``, ``max_iter``, ``tol``.
+        ``lambda_lin`` (soft variants), ``shooting``, ``max_iter``, ``tol``, ``qpsol``.
         """
         base = env.unwrapped
         if getattr(base, "obs_frame", None) != "global":
@@ -385,15 +390,39 @@ class NMPCPolicy:
         return self._solve_params(P, index)
 
     def _extra_problem(self, kind: str) -> NLPProblem:
+        """Companion NLPs, built on first use: ``ipopt`` (this NLP solved by IPOPT), ``soft`` (the
+        hard variant's soft fallback, ``improved`` penalty) and ``soft_ipopt``."""
         if kind not in self._extra:
             s = self.settings
-            if kind == "ipopt":
-                changed = s.replace(solver=SolverOptions(name="ipopt"))
-            else:
-                changed = s.replace(variant="improved", penalty=s.fallback_penalty,
-                                    solver=SolverOptions(name=s.solver.name))
-            self._extra[kind] = NLPProblem(changed)
+            if kind.startswith("soft"):
+                s = s.replace(variant="improved", penalty=s.fallback_penalty)
+            if kind.endswith("ipopt"):
+                s = s.replace(solver=SolverOptions(name="ipopt"))
+            self._extra[kind] = NLPProblem(s)
         return self._extra[kind]
+
+    def _solve_robust(self, prob: NLPProblem, twin: str, P: np.ndarray, mem: dict[str, _Warm],
+                      key: str) -> tuple[_Result, tuple[np.ndarray, np.ndarray, np.ndarray],
+                                         str | None]:
+        """Solve ``prob`` from its warm start. With the default (SQP, a local method) solver the
+        same NLP goes to IPOPT for a cold start (no previous solution) and as a second chance
+        after a failure; returns the result, the guess used and the fallback source."""
+        warm = mem.get(key)
+        guess = self._guess(prob, P, warm)
+        if self.settings.solver.name == "ipopt":
+            return self._solve(prob, P, guess), guess, None
+        if warm is None:
+            res = self._solve(self._extra_problem(twin), P, guess)
+            res.status = f"ipopt (cold start): {res.status}"
+            return res, guess, None
+        res = self._solve(prob, P, guess)
+        if res.success:
+            return res, guess, None
+        retry = self._solve(self._extra_problem(twin), P, guess)
+        retry.status = f"{res.status}; ipopt: {retry.status}"
+        retry.solve_time_s += res.solve_time_s
+        retry.iterations += res.iterations
+        return retry, guess, "ipopt"
 
     def _hard_status(self, P: np.ndarray) -> str | None:
         """Pre-check of the hard corridor rows fixed by the measured state (i = 0 and 1)."""
@@ -412,32 +441,25 @@ class NMPCPolicy:
         mem = self._memory.setdefault(index, {})
         prob = self.problem
         pre = self._hard_status(P) if self.settings.variant == "hard" else None
-        guess = self._guess(prob, P, mem.get("main"))
         source = None
+        guess = None
+        warm = mem.get("main")
         if pre is not None:
             res = _Result(pre, False, None, None, None, 0.0, 0)
             mem.pop("main", None)  # the hard plan is void: restart cold once feasible again
         else:
-            res = self._solve(prob, P, guess)
-            if not res.success and self.settings.solver.name != "ipopt":
-                # Second chance on the same NLP with IPOPT (the paper's solver).
-                retry = self._solve(self._extra_problem("ipopt"), P, guess)
-                retry.status = f"{res.status}; ipopt: {retry.status}"
-                retry.solve_time_s += res.solve_time_s
-                retry.iterations += res.iterations
-                res, source = retry, "ipopt"
+            res, guess, source = self._solve_robust(prob, "ipopt", P, mem, "main")
         if res.success:
             self._store(prob, res, P, mem, "main", index)
             return res.w[:ACTION_DIM].copy(), self._info(res.status, True, res.solve_time_s,
                                                          res.iterations, res.slack_max, source)
-        if pre is None:
+        if guess is not None:
             self._keep_shifted(prob, guess, P, mem, "main")
         # ---- fallback chain (documented in the module docstring)
         elapsed, iters = res.solve_time_s, res.iterations
         if self.settings.variant == "hard":
             fb = self._extra_problem("soft")
-            fguess = self._guess(fb, P, mem.get("fallback"))
-            fres = self._solve(fb, P, fguess)
+            fres, fguess, _ = self._solve_robust(fb, "soft_ipopt", P, mem, "fallback")
             elapsed += fres.solve_time_s
             iters += fres.iterations
             if fres.success:
@@ -445,9 +467,9 @@ class NMPCPolicy:
                 return fres.w[:ACTION_DIM].copy(), self._info(res.status, False, elapsed, iters,
                                                               fres.slack_max, "soft")
             self._keep_shifted(fb, fguess, P, mem, "fallback")
-        old = guess[0]
-        if pre is None and "main" in mem and mem["main"].ok and np.all(np.isfinite(old[:ACTION_DIM])):
-            tau, source = old[:ACTION_DIM].copy(), "previous_plan"
+        if (guess is not None and warm is not None and warm.ok
+                and np.all(np.isfinite(guess[0][:ACTION_DIM]))):
+            tau, source = guess[0][:ACTION_DIM].copy(), "previous_plan"
         else:
             tau, source = P[2 * STATE_DIM:STATE_DIM + ROW].copy(), "feedforward"
         tau = np.clip(np.nan_to_num(tau), -self._limit, self._limit)
@@ -505,7 +527,9 @@ class NMPCPolicy:
         n_w, n_g = prob.n_w, prob.n_g
         status = str(stats.get("return_status", "unknown"))
         success = bool(stats.get("success", False)) and bool(np.all(np.isfinite(out)))
-        return _Result(status, success, out[:n_w], out[n_w:2 * n_w], out[2 * n_w:2 * n_w + n_g],
+        # IPOPT may end up to bound_relax_factor (1e-8 relative) outside the variable bounds.
+        w = np.clip(out[:n_w], prob.lbw, prob.ubw)
+        return _Result(status, success, w, out[n_w:2 * n_w], out[2 * n_w:2 * n_w + n_g],
                        elapsed, int(stats.get("iter_count", 0)),
                        max(0.0, float(out[-1]) - self.settings.params.d_safe))
 

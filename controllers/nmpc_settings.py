@@ -14,7 +14,7 @@ from corridor_env.params import RobotParams
 SHOOTING = ("single", "multiple")
 #: Keyword overrides accepted by :func:`settings_from_env` / ``NMPCPolicy.from_env``.
 OVERRIDES = ("horizon", "Q", "R", "Q_T", "rho_base", "gamma", "lambda_lin", "shooting",
-             "max_iter", "tol")
+             "max_iter", "tol", "qpsol")
 _PENALTY_FIELDS = ("rho_base", "gamma", "lambda_lin")
 #: Variants beyond the paper (issue 5): ``footprint`` softens the four body corners against the
 #: aisle walls (``W_aisle/2 - d_margin``) with the ``improved`` penalty, instead of the centre line.
@@ -35,10 +35,10 @@ class NMPCSettings:
         penalty: slack penalty [2.11-2.13] for the soft variants, ``None`` for standard/hard.
         horizon: N_p.
         solver: solver name and options.
-        shooting: ``"multiple"`` (default: inputs, slacks and predicted states are the decision
-            variables, the model is an equality constraint; the sparse QPs make sqpmethod/qrqp
-            faster on the soft variants) or ``"single"`` (inputs and slacks only, states
-            eliminated). Both solve the same problem; ``scripts/bench_solvers.py`` measures them.
+        shooting: ``"single"`` (default: inputs and slacks are the decision variables, states
+            eliminated; small dense QPs for sqpmethod/daqp) or ``"multiple"`` (predicted states
+            too, the model as equality constraints; sparse QPs, suits qrqp). Both solve the same
+            problem; ``scripts/bench_solvers.py`` measures them side by side.
         corridor_heading: ``"chord"`` [2.6] (heading of reference samples i -> i+1) or
             ``"tangent"`` (the reference heading theta_ref,i) for the corridor's e_lat,i.
         fallback_penalty: penalty of the soft problem the ``hard`` variant solves when it is
@@ -52,7 +52,7 @@ class NMPCSettings:
     penalty: SlackPenalty | None
     horizon: int = 20
     solver: SolverOptions = field(default_factory=SolverOptions)
-    shooting: str = "multiple"
+    shooting: str = "single"
     corridor_heading: str = "chord"
     fallback_penalty: SlackPenalty | None = None
     parameter_set: str = "simulation"
@@ -113,7 +113,7 @@ def settings_from_env(env: Any, variant: str = "improved", solver: str = "sqp",
             and not 2 <= horizon <= base.horizon):
         raise ValueError(f"horizon must be between 2 and the env's preview horizon {base.horizon}, "
                          f"got {horizon!r}")
-    solver_kw = {k: overrides[k] for k in ("max_iter", "tol") if k in overrides}
+    solver_kw = {k: overrides[k] for k in ("max_iter", "tol", "qpsol") if k in overrides}
     return NMPCSettings(
         variant=variant,
         params=base.params,
@@ -121,7 +121,7 @@ def settings_from_env(env: Any, variant: str = "improved", solver: str = "sqp",
         penalty=penalty,
         horizon=horizon,
         solver=SolverOptions(name=solver, **solver_kw),
-        shooting=overrides.get("shooting", "multiple"),
+        shooting=overrides.get("shooting", "single"),
         corridor_heading=getattr(base, "heading_reference", "chord"),
         fallback_penalty=pset.penalty("improved"),
         parameter_set=pset.name,

@@ -6,16 +6,20 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-#: ``sqp``: CasADi ``sqpmethod`` with its bundled active-set QP solver ``qrqp`` (default, fastest
-#: here, reaches the IPOPT optimum, see ``scripts/bench_solvers.py``). ``ipopt``: the paper's solver
-#: (MUMPS, 500 iterations, tolerance 1e-6).
+#: ``sqp``: CasADi ``sqpmethod`` (exact Hessian) with a bundled active-set QP solver (default:
+#: fastest here and reaches the IPOPT optimum, see ``scripts/bench_solvers.py``). ``ipopt``: the
+#: paper's solver (MUMPS, 500 iterations, tolerance 1e-6).
 SOLVERS: tuple[str, ...] = ("sqp", "ipopt")
+#: QP solvers for ``sqp``, both bundled with CasADi: ``daqp`` (dual active set for dense QPs) and
+#: ``qrqp`` (sparse QR active set). ``auto``: daqp with single shooting, qrqp with multiple
+#: shooting (the fast pairs on this problem, see ``scripts/bench_solvers.py``).
+QPSOLS: tuple[str, ...] = ("auto", "daqp", "qrqp")
 _PLUGINS = {"sqp": "sqpmethod", "ipopt": "ipopt"}
 
 
 @dataclass(frozen=True)
 class SolverOptions:
-    """Solver name and its iteration limit and tolerance.
+    """Solver name, iteration limit, tolerance and (for ``sqp``) the QP solver.
 
     ``tol`` is IPOPT's ``tol`` and sqpmethod's ``tol_pr``/``tol_du``. ``max_iter`` defaults to the
     paper's 500 for IPOPT and to 50 SQP iterations (warm-started solves take 1-5; a solve
@@ -25,6 +29,7 @@ class SolverOptions:
     name: str = "sqp"
     max_iter: int | None = None
     tol: float = 1e-6
+    qpsol: str = "auto"
 
     def __post_init__(self) -> None:
         if self.name not in SOLVERS:
@@ -36,13 +41,21 @@ class SolverOptions:
             raise ValueError(f"max_iter must be a positive integer, got {self.max_iter!r}")
         if not isinstance(self.tol, (int, float)) or not math.isfinite(self.tol) or self.tol <= 0:
             raise ValueError(f"tol must be positive and finite, got {self.tol!r}")
+        if self.qpsol not in QPSOLS:
+            raise ValueError(f"qpsol must be one of {QPSOLS}, got {self.qpsol!r}")
 
     @property
     def plugin(self) -> str:
         """The CasADi ``nlpsol`` plugin name."""
         return _PLUGINS[self.name]
 
-    def casadi_options(self) -> dict[str, Any]:
+    def qp_solver(self, shooting: str) -> str:
+        """The QP solver ``sqp`` uses with this shooting (resolves ``auto``)."""
+        if self.qpsol != "auto":
+            return self.qpsol
+        return "daqp" if shooting == "single" else "qrqp"
+
+    def casadi_options(self, shooting: str = "single") -> dict[str, Any]:
         """``nlpsol`` options: expanded SX, no output on stdout, no exception on failure."""
         common: dict[str, Any] = {"expand": True, "print_time": False, "error_on_fail": False}
         if self.name == "ipopt":
@@ -58,11 +71,18 @@ class SolverOptions:
                     "warm_start_init_point": "yes",
                 },
             }
+        qpsol = self.qp_solver(shooting)
+        if qpsol == "qrqp":
+            qp_opts: dict[str, Any] = {"print_iter": False, "print_header": False,
+                                       "print_info": False, "error_on_fail": False,
+                                       # bounds the rare long active-set runs in transients
+                                       "max_iter": 100}
+        else:
+            qp_opts = {"error_on_fail": False}
         return {
             **common,
-            "qpsol": "qrqp",
-            "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
-                              "error_on_fail": False},
+            "qpsol": qpsol,
+            "qpsol_options": qp_opts,
             "print_header": False,
             "print_iteration": False,
             "print_status": False,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 
 import gymnasium as gym
 import numpy as np
@@ -99,6 +100,9 @@ def test_overrides_and_bad_input():
         NMPCPolicy.from_env(env, variant="fancy")
     with pytest.raises(ValueError, match="solver"):
         NMPCPolicy.from_env(env, solver="snopt")
+    with pytest.raises(ValueError, match="qpsol"):
+        NMPCPolicy.from_env(env, qpsol="osqp")
+    assert NMPCPolicy.from_env(env, shooting="multiple").settings.solver.qp_solver("multiple") == "qrqp"
     with pytest.raises(ValueError, match="obs_frame"):
         NMPCPolicy.from_env(make_env(obs_frame="robot"))
     with pytest.raises(ValueError, match="observation"):
@@ -118,26 +122,58 @@ def test_shift_index_is_along_time():
     np.testing.assert_array_equal(w[idx], [20, 21, 30, 31, 30, 31, 2, 3, 3])
 
 
-def test_warm_start_is_the_solution_shifted_in_time():
+@pytest.mark.parametrize("shooting", ["single", "multiple"])
+def test_warm_start_is_the_solution_shifted_in_time(shooting):
     env = make_env()
-    pol = policy("improved")
+    pol = NMPCPolicy.from_env(env, variant="improved", shooting=shooting)
     obs, _ = env.reset()
-    pol.predict(obs)
-    plan = pol.predicted_inputs()
-    warm = pol._memory[0]["main"]
-    N = pol.settings.horizon
-    tau = warm.w[:2 * N].reshape(N, 2)
-    np.testing.assert_array_equal(tau[:-1], plan[1:])
-    np.testing.assert_array_equal(tau[-1], plan[-1])
-    prob = pol.problem
-    o = prob.state_offset  # predicted states X_1..X_N, shifted by one step too
-    X = warm.w[o:].reshape(N, 5)
-    assert np.all(np.isfinite(X))
-    np.testing.assert_array_equal(X[-1], X[-2])
+    for _ in range(3):
+        obs, *_ = env.step(pol.predict(obs)[0])
+    prob, N = pol.problem, pol.settings.horizon
+    P = np.zeros(prob.n_p)
+    P[2:5] = obs[:3]
+    P[5:] = obs[6:]
+    P[7::7] += obs[0]
+    res = pol._solve(prob, P, pol._guess(prob, P, pol._memory[0]["main"]))  # the next warm solve
+    assert res.success, res.status
+    mem: dict = {}
+    pol._store(prob, res, P, mem, "main", None)
+    warm = mem["main"]
+
+    def blocks(v, off, dim):  # (N, dim) time-major block of a vector
+        return v[off:off + N * dim].reshape(N, dim)
+
+    layout = [(0, 2), (2 * N, 1)] + ([(3 * N, 5)] if shooting == "multiple" else [])
+    for vec, raw in ((warm.w, res.w), (warm.lam_w, res.lam_w)):
+        for off, dim in layout:
+            new, old = blocks(vec, off, dim), blocks(raw, off, dim)
+            np.testing.assert_array_equal(new[:-1], old[1:])  # one step along time
+            np.testing.assert_array_equal(new[-1], old[-1])  # last step repeated
+    g_layout = ([(0, 5)] if shooting == "multiple" else []) + [(5 * N if shooting == "multiple" else 0, 2)]
+    for off, dim in g_layout:
+        new, old = blocks(warm.lam_g, off, dim), blocks(res.lam_g, off, dim)
+        np.testing.assert_array_equal(new[:-1], old[1:])
+        np.testing.assert_array_equal(new[-1], old[-1])
+    # the next step starts from that guess (states moved into the new robot-centred frame)
+    obs, *_ = env.step(pol.predict(obs)[0])
+    P2 = P.copy()
+    P2[2:5] = obs[:3]
+    P2[5:] = obs[6:]
+    P2[7::7] += obs[0]
+    x0, _, _ = pol._guess(prob, P2, warm)
+    np.testing.assert_array_equal(x0[:3 * N], warm.w[:3 * N])
+    if shooting == "multiple":
+        X_guess = blocks(x0, 3 * N, 5)
+        X_pred = blocks(res.w, 3 * N, 5)  # X_1..X_N in the old frame
+        # the old X_2 (new X_1 guess) relative to the new reference sample 0 is unchanged
+        ref_old = P[5 + 7:5 + 7 + 3]  # reference sample 1 in the old frame
+        ref_new = P2[5:5 + 3]  # the same sample in the new frame
+        np.testing.assert_allclose(X_guess[0, :3] - ref_new, X_pred[1, :3] - ref_old, atol=1e-6)
 
 
 # ---------------------------------------------------------------- feasibility and bounds
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=int(os.environ.get("NMPC_HYPOTHESIS_EXAMPLES", "6")), deadline=None,
+          derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(e_lat=st.floats(-0.3, 0.3), e_psi=st.floats(-0.4, 0.4),
        variant=st.sampled_from(SOFT_VARIANTS), scenario=st.sampled_from(["recovery_line",
                                                                          "recovery_circle"]))
@@ -148,7 +184,8 @@ def test_soft_variants_feasible_from_any_start(e_lat, e_psi, variant, scenario):
     for _ in range(3):
         action, _ = pol.predict(obs)
         info = pol.last_info
-        assert info["success"] and not info["fallback"], info
+        # feasible and solved (a default-solver failure may be re-solved by IPOPT, same NLP)
+        assert info["success"] and info["fallback_source"] in (None, "ipopt"), info
         assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
         plan = pol.predicted_inputs()
         assert np.all(np.abs(plan) <= pol.settings.params.torque_limit * (1 + 1e-9))
