@@ -346,7 +346,9 @@ class NMPCPolicy:
             if starts is not None and starts[i if starts.size == n else 0]:
                 self.reset(i)
             tau, info = self._act(obs[i], i)
-            actions[i] = np.clip(tau / self._limit, -1.0, 1.0)
+            a0, a1 = float(tau[0]) / self._limit, float(tau[1]) / self._limit
+            actions[i, 0] = min(max(a0, -1.0), 1.0)
+            actions[i, 1] = min(max(a1, -1.0), 1.0)
             infos.append(info)
         if single:
             self.last_info = infos[0]
@@ -435,7 +437,7 @@ class NMPCPolicy:
         return None
 
     def _solve_params(self, P: np.ndarray, index: int) -> tuple[np.ndarray, dict[str, Any]]:
-        if not np.all(np.isfinite(P)):
+        if not math.isfinite(float(P.sum())):  # NaN or inf anywhere
             return np.zeros(ACTION_DIM), self._info("invalid_observation", False, 0.0, 0, math.nan,
                                                      "zero")
         mem = self._memory.setdefault(index, {})
@@ -526,9 +528,11 @@ class NMPCPolicy:
                            time.perf_counter() - t0, 0)
         n_w, n_g = prob.n_w, prob.n_g
         status = str(stats.get("return_status", "unknown"))
-        success = bool(stats.get("success", False)) and bool(np.all(np.isfinite(out)))
-        # IPOPT may end up to bound_relax_factor (1e-8 relative) outside the variable bounds.
-        w = np.clip(out[:n_w], prob.lbw, prob.ubw)
+        success = bool(stats.get("success", False)) and math.isfinite(float(out.sum()))
+        w = out[:n_w]
+        if prob.settings.solver.name == "ipopt":
+            # IPOPT may end up to bound_relax_factor (1e-8 relative) outside the variable bounds.
+            w = np.clip(w, prob.lbw, prob.ubw)
         return _Result(status, success, w, out[n_w:2 * n_w], out[2 * n_w:2 * n_w + n_g],
                        elapsed, int(stats.get("iter_count", 0)),
                        max(0.0, float(out[-1]) - self.settings.params.d_safe))
