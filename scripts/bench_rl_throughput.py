@@ -9,7 +9,10 @@ env in turn; the order rotates between rounds so drifts of the shared machine's 
 env alike. Reported: median steps/s per env and the overhead ``sps(Pendulum)/sps(env) - 1``
 (target: at most 10 %). Envs: ``train`` (the RL training env: RandomTrackingEnv + LogCostReward,
 horizon 10, robot frame, 201-sample episodes), ``default`` (``CorridorTracking-v0`` recovery_line,
-horizon 20, global frame) and ``Pendulum-v1``. Also the raw env step rate without learning.
+horizon 20, global frame), ``Pendulum-v1`` and, as a control, ``Pendulum-v1`` with its observation
+zero-padded to the training env's size (84): the difference between the two Pendulums is the cost
+of a larger observation in PPO itself (network input, VecNormalize, rollout buffer), not of the
+env's step. Also the raw env step rate without learning.
 """
 
 from __future__ import annotations
@@ -28,6 +31,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 TARGET_OVERHEAD = 0.10
 
 
+def _padded_pendulum(dim: int) -> Any:
+    import gymnasium as gym
+
+    env = gym.make("Pendulum-v1")
+    n = env.observation_space.shape[0]
+    space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
+    return gym.wrappers.TransformObservation(
+        env, lambda o: np.concatenate([o, np.zeros(dim - n, np.float32)]), space)
+
+
 def env_factories() -> dict[str, Any]:
     import gymnasium as gym
     from train_rl import env_kwargs_for, make_train_env
@@ -37,6 +50,7 @@ def env_factories() -> dict[str, Any]:
     env_kwargs, train_kwargs = env_kwargs_for(10, 201)
     return {
         "Pendulum-v1": lambda: gym.make("Pendulum-v1"),
+        "Pendulum-v1_obs84": lambda: _padded_pendulum(84),
         "corridor_train": lambda: make_train_env(env_kwargs, train_kwargs),
         "corridor_default": lambda: gym.make("CorridorTracking-v0", scenario="recovery_line"),
     }
@@ -108,9 +122,12 @@ def main(argv: list[str] | None = None) -> int:
         "ppo_steps_per_s": {n: {"median": med[n], "runs": sps[n]} for n in names},
         "env_steps_per_s": {n: float(np.median(v)) for n, v in raw.items()},
         "overhead_vs_pendulum": {n: ref / med[n] - 1.0 for n in names if n != "Pendulum-v1"},
+        "overhead_vs_pendulum_obs84": {n: med["Pendulum-v1_obs84"] / med[n] - 1.0
+                                       for n in names if n.startswith("corridor")},
         "target_overhead": TARGET_OVERHEAD,
     }
-    result["meets_target"] = {n: o <= TARGET_OVERHEAD for n, o in result["overhead_vs_pendulum"].items()}
+    result["meets_target"] = {n: o <= TARGET_OVERHEAD for n, o in result["overhead_vs_pendulum"].items()
+                              if n.startswith("corridor")}
     text = json.dumps(result, indent=2)
     print(text)
     if args.out is not None:
