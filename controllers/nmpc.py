@@ -302,7 +302,7 @@ class NMPCPolicy:
         """Controller for ``env`` (its model parameters, horizon, paper parameter set).
 
         Overrides: ``horizon`` (<= the env's), ``Q``, ``R``, ``Q_T``, ``rho_base``, ``gamma``,
-        ``lambda_lin`` (soft variants), ``shooting``, ``max_iter``, ``tol``, ``qpsol``.
+        ``lambda_lin`` (soft variants), ``shooting``, ``max_iter``, ``tol``, ``qpsol``, ``jit``.
         """
         base = env.unwrapped
         if getattr(base, "obs_frame", None) != "global":

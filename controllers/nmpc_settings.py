@@ -14,7 +14,7 @@ from corridor_env.params import RobotParams
 SHOOTING = ("single", "multiple")
 #: Keyword overrides accepted by :func:`settings_from_env` / ``NMPCPolicy.from_env``.
 OVERRIDES = ("horizon", "Q", "R", "Q_T", "rho_base", "gamma", "lambda_lin", "shooting",
-             "max_iter", "tol", "qpsol")
+             "max_iter", "tol", "qpsol", "jit")
 _PENALTY_FIELDS = ("rho_base", "gamma", "lambda_lin")
 #: Variants beyond the paper (issue 5): ``footprint`` softens the four body corners against the
 #: aisle walls (``W_aisle/2 - d_margin``) with the ``improved`` penalty, instead of the centre line.
@@ -113,7 +113,7 @@ def settings_from_env(env: Any, variant: str = "improved", solver: str = "sqp",
             and not 2 <= horizon <= base.horizon):
         raise ValueError(f"horizon must be between 2 and the env's preview horizon {base.horizon}, "
                          f"got {horizon!r}")
-    solver_kw = {k: overrides[k] for k in ("max_iter", "tol", "qpsol") if k in overrides}
+    solver_kw = {k: overrides[k] for k in ("max_iter", "tol", "qpsol", "jit") if k in overrides}
     return NMPCSettings(
         variant=variant,
         params=base.params,

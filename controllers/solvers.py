@@ -19,7 +19,7 @@ _PLUGINS = {"sqp": "sqpmethod", "ipopt": "ipopt"}
 
 @dataclass(frozen=True)
 class SolverOptions:
-    """Solver name, iteration limit, tolerance and (for ``sqp``) the QP solver.
+    """Solver name, iteration limit, tolerance, (for ``sqp``) the QP solver, and opt-in JIT.
 
     ``tol`` is IPOPT's ``tol`` and sqpmethod's ``tol_pr``/``tol_du``. ``max_iter`` defaults to the
     paper's 500 for IPOPT and to 50 SQP iterations (warm-started solves take 1-5; a solve
@@ -30,6 +30,7 @@ class SolverOptions:
     max_iter: int | None = None
     tol: float = 1e-6
     qpsol: str = "auto"
+    jit: bool = False
 
     def __post_init__(self) -> None:
         if self.name not in SOLVERS:
@@ -41,6 +42,8 @@ class SolverOptions:
             raise ValueError(f"max_iter must be a positive integer, got {self.max_iter!r}")
         if not isinstance(self.tol, (int, float)) or not math.isfinite(self.tol) or self.tol <= 0:
             raise ValueError(f"tol must be positive and finite, got {self.tol!r}")
+        if not isinstance(self.jit, bool):
+            raise ValueError(f"jit must be True or False, got {self.jit!r}")
         if self.qpsol not in QPSOLS:
             raise ValueError(f"qpsol must be one of {QPSOLS}, got {self.qpsol!r}")
 
@@ -58,6 +61,11 @@ class SolverOptions:
     def casadi_options(self, shooting: str = "single") -> dict[str, Any]:
         """``nlpsol`` options: expanded SX, no output on stdout, no exception on failure."""
         common: dict[str, Any] = {"expand": True, "print_time": False, "error_on_fail": False}
+        if self.jit:
+            # Opt-in: compile the NLP functions to C with the system compiler (about 8 s per
+            # build here, about 30 % faster solves; see scripts/bench_solvers.py).
+            common.update({"jit": True, "compiler": "shell",
+                           "jit_options": {"flags": ["-O1"], "verbose": False}})
         if self.name == "ipopt":
             return {
                 **common,

@@ -30,19 +30,30 @@ SCENARIOS = ("recovery_line", "recovery_circle")
 CONFIGS = (("sqp", "daqp", "single"), ("sqp", "qrqp", "multiple"), ("sqp", "qrqp", "single"),
            ("ipopt", None, "single"), ("ipopt", None, "multiple"))
 DEFAULT = "sqp-daqp/single"
+#: Extra configuration for the improved variant only: the default with the opt-in JIT.
+JIT_NAME = "sqp-daqp/single+jit"
 TARGET_MS = 0.5
 TARGET_SPEEDUP = 4.0
 
 
-def bench_case(scenario: str, variant: str, n_samples: int) -> dict[str, dict[str, float]]:
+def bench_case(scenario: str, variant: str, n_samples: int, jit: bool
+               ) -> dict[str, dict[str, float]]:
     """Run every configuration in lockstep on its own env; returns timings per configuration."""
     runs = []
-    for solver, qpsol, shooting in CONFIGS:
+    configs = [(s, q, sh, False) for s, q, sh in CONFIGS]
+    if variant == "improved" and jit:
+        configs.append(("sqp", "daqp", "single", True))
+    for solver, qpsol, shooting, use_jit in configs:
         env = gym.make("CorridorTracking-v0", scenario=scenario, n_samples=n_samples)
-        kw = {"qpsol": qpsol} if qpsol else {}
+        kw: dict = {"qpsol": qpsol} if qpsol else {}
+        if use_jit:
+            kw["jit"] = True
         pol = NMPCPolicy.from_env(env, variant=variant, solver=solver, shooting=shooting, **kw)
         obs, _ = env.reset()
+        pol.predict(obs)  # the cold start (IPOPT) builds the lazily created companion NLP
+        pol.reset()
         name = f"{solver}-{qpsol}/{shooting}" if qpsol else f"{solver}/{shooting}"
+        name += "+jit" if use_jit else ""
         runs.append({"name": name, "env": env, "pol": pol, "obs": obs,
                      "solve": [], "predict": [], "fallback": 0, "e_lat": []})
     for k in range(n_samples - 1):
@@ -67,7 +78,7 @@ def bench_case(scenario: str, variant: str, n_samples: int) -> dict[str, dict[st
                           "e_lat": r["e_lat"]}
     ref = np.asarray(out["ipopt/multiple"]["e_lat"])
     for name, row in out.items():
-        shooting = name.split("/")[1]
+        shooting = name.split("/")[1].removesuffix("+jit")
         ipopt = out[f"ipopt/{shooting}"]
         row["speedup_solve_vs_ipopt"] = ipopt["solve_median_ms"] / row["solve_median_ms"]
         row["speedup_predict_vs_ipopt"] = ipopt["predict_median_ms"] / row["predict_median_ms"]
@@ -81,12 +92,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n-samples", type=int, default=631, help="samples per episode (631)")
     parser.add_argument("--out", type=Path, default=None, help="optional JSON output file")
+    parser.add_argument("--no-jit", action="store_true",
+                        help="skip the opt-in JIT configuration (saves ~20 s of compilation)")
     args = parser.parse_args()
 
     results: dict[str, dict[str, dict[str, dict[str, float]]]] = {}
     cases = [(s, v) for s in SCENARIOS for v in VARIANTS]
     for scenario, variant in tqdm(cases, desc="bench"):
-        results.setdefault(scenario, {})[variant] = bench_case(scenario, variant, args.n_samples)
+        results.setdefault(scenario, {})[variant] = bench_case(scenario, variant, args.n_samples,
+                                                               jit=not args.no_jit)
 
     print(f"\nNMPC per-step times, {args.n_samples - 1} steps per run, lockstep; "
           f"{platform.processor() or platform.machine()}, shared machine (noisy).")
@@ -108,6 +122,10 @@ def main() -> None:
         ok = r["predict_median_ms"] <= TARGET_MS and r["speedup_predict_vs_ipopt"] >= TARGET_SPEEDUP
         print(f"  {scenario}: predict median {r['predict_median_ms']:.3f} ms, "
               f"{r['speedup_predict_vs_ipopt']:.1f}x vs IPOPT -> {'met' if ok else 'NOT met'}")
+        if JIT_NAME in results[scenario]["improved"]:
+            rj = results[scenario]["improved"][JIT_NAME]
+            print(f"  {scenario} with jit=True: predict median {rj['predict_median_ms']:.3f} ms, "
+                  f"{rj['speedup_predict_vs_ipopt']:.1f}x vs IPOPT")
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps({"n_samples": args.n_samples, "results": results}, indent=2))

@@ -102,6 +102,8 @@ def test_overrides_and_bad_input():
         NMPCPolicy.from_env(env, solver="snopt")
     with pytest.raises(ValueError, match="qpsol"):
         NMPCPolicy.from_env(env, qpsol="osqp")
+    with pytest.raises(ValueError, match="jit"):
+        NMPCPolicy.from_env(env, jit="yes")
     assert NMPCPolicy.from_env(env, shooting="multiple").settings.solver.qp_solver("multiple") == "qrqp"
     with pytest.raises(ValueError, match="obs_frame"):
         NMPCPolicy.from_env(make_env(obs_frame="robot"))
