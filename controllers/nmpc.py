@@ -10,6 +10,14 @@ omega]`` and ``X_ref,i = [dx_i, dy_i, theta + dtheta_i, v_ref,i, omega_ref,i]``:
 translation invariant and 2*pi periodic in theta, so this is the problem of the global state
 (``NMPCPolicy.solve_global`` solves that one, for checks).
 
+Solvers (``controllers.solvers``): the default is CasADi ``sqpmethod`` (exact Hessian) with the
+bundled dense active-set QP solver ``daqp`` on the single-shooting NLP; ``solver="ipopt"`` is the
+paper's IPOPT (MUMPS, 500 iterations, tol 1e-6) on the same NLP. Measured side by side
+(``scripts/bench_solvers.py``): the default reaches IPOPT's closed loop within 2e-7 m of e_lat and
+is about 5-15x faster per step; ``sqpmethod`` + ``qrqp`` on the multiple-shooting NLP has similar
+medians but active-set runs of 0.1-1.5 s in some transients of the multi-IC starts, so it is not
+the default (``shooting="multiple"`` selects it).
+
 Failure handling (never an exception, NaN or out-of-bounds action mid-episode), in this order:
 
 * ``hard``: the corridor rows i = 0 and i = 1 are fixed by the measured state (X_0 is measured,
