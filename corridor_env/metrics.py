@@ -16,11 +16,17 @@ Body metrics (beyond the paper, when the env's ``wall_clearance`` series is give
 * ``clearance_min``: the smallest distance between the rectangular body and either aisle wall
   over the episode, m (negative: the body went through a wall by that much);
 * ``body_collision_pct``: ``100 / N_s * #{k : wall_clearance_k < 0}``.
+
+Centre collisions (when ``centre_clearance`` = W_aisle/2 - W_robot/2 is given; the env's
+``info["collision"]``): ``collision_pct = 100 / N_s * #{k : |e_lat,k| > centre_clearance}``.
+Solver fallbacks: :func:`fallback_pct` over the per-step policy infos.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -39,10 +45,29 @@ def _abs_array(name: str, values: Sequence[float] | np.ndarray) -> np.ndarray:
     return arr
 
 
+def _positive(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValueError(f"{name} must be a positive number, got {value!r}")
+    if not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} must be positive and finite, got {value!r}")
+    return float(value)
+
+
 def recovery_time(e_lat: Sequence[float] | np.ndarray, d_safe: float, dt: float) -> float | None:
-    """Time of the first sample with |e_lat| <= d_safe; None if there is none."""
+    """Time of the first sample with |e_lat| <= d_safe; None if there is none.
+
+    SPEC §6 only says "how long until |e_lat| is back within d_safe"; this reads it as the first
+    re-entry (a later exit does not change it). Rounded to 1e-12 s (no ``0.7000000000000001``).
+    """
     inside = np.flatnonzero(_abs_array("e_lat", e_lat) <= d_safe)
-    return float(inside[0] * dt) if inside.size else None
+    return round(float(inside[0]) * dt, 12) if inside.size else None
+
+
+def fallback_pct(policy_info: Sequence[Mapping[str, Any]]) -> float | None:
+    """Percentage of steps whose policy info reports ``fallback`` True (None without infos)."""
+    if not policy_info:
+        return None
+    return float(100.0 * sum(bool(i.get("fallback", False)) for i in policy_info) / len(policy_info))
 
 
 def compute_metrics(
@@ -53,13 +78,13 @@ def compute_metrics(
     dt: float,
     solve_times_s: Sequence[float] | np.ndarray | None = None,
     wall_clearance: Sequence[float] | np.ndarray | None = None,
+    centre_clearance: float | None = None,
 ) -> dict[str, float | None]:
     """The SPEC §6 metrics of one episode from its error series (one entry per sample); with
-    ``wall_clearance`` (one entry per sample) also the body metrics ``BODY_METRIC_KEYS``."""
-    if not np.isfinite(d_safe) or d_safe <= 0:
-        raise ValueError(f"d_safe must be positive, got {d_safe!r}")
-    if not np.isfinite(dt) or dt <= 0:
-        raise ValueError(f"dt must be positive, got {dt!r}")
+    ``wall_clearance`` (one entry per sample) also the body metrics ``BODY_METRIC_KEYS``; with
+    ``centre_clearance`` also ``collision_pct``."""
+    d_safe = _positive("d_safe", d_safe)
+    dt = _positive("dt", dt)
     lat = _abs_array("e_lat", e_lat)
     lon = _abs_array("e_lon", e_lon)
     psi = _abs_array("e_psi", e_psi)
@@ -90,6 +115,9 @@ def compute_metrics(
                              f"got {clearance.size}")
         out["clearance_min"] = float(clearance.min())
         out["body_collision_pct"] = float(100.0 * np.count_nonzero(clearance < 0.0) / clearance.size)
+    if centre_clearance is not None:
+        limit = _positive("centre_clearance", centre_clearance)
+        out["collision_pct"] = float(100.0 * np.count_nonzero(lat > limit) / lat.size)
     return out
 
 

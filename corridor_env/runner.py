@@ -16,7 +16,7 @@ class Policy(Protocol):
     """Anything with stable-baselines3's ``predict`` signature."""
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
-                deterministic: bool = False) -> tuple[np.ndarray, Any]: ...
+                deterministic: bool = True) -> tuple[np.ndarray, Any]: ...
 
 
 @dataclass
@@ -107,5 +107,6 @@ def run_episode(
                         if all("wall_clearance" in i for i in infos) else None),
     )
     metrics = compute_metrics(log.e_lat, log.e_lon, log.e_psi, params.d_safe, params.dt,
-                              log.solve_times_s(), wall_clearance=log.wall_clearance)
+                              log.solve_times_s(), wall_clearance=log.wall_clearance,
+                              centre_clearance=params.wall_clearance)
     return EpisodeResult(log=log, metrics=metrics)

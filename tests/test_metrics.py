@@ -13,7 +13,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from corridor_env.metrics import METRIC_KEYS, aggregate_metrics, compute_metrics, recovery_time
+from corridor_env.metrics import METRIC_KEYS, aggregate_metrics, compute_metrics, fallback_pct, recovery_time
 
 D, DT = 0.05, 0.05
 SETTINGS = settings(max_examples=80, deadline=None)
@@ -176,3 +176,26 @@ def test_aggregate_of_episodes(episodes):
     assert agg["t_ms"] == {"mean": None, "std": None}
     assume(all(r["recovery_s"] is not None for r in runs))
     assert agg["recovery_s"]["mean"] >= 0.0
+
+
+def test_collision_pct_matches_the_env_definition():
+    e = np.array([0.0, 0.10, 0.1000001, -0.2])
+    m = compute_metrics(e, np.zeros(4), np.zeros(4), 0.05, 0.05, centre_clearance=0.10)
+    assert m["collision_pct"] == pytest.approx(50.0)  # 0.10 exactly is on the clearance, not past it
+    assert "collision_pct" not in compute_metrics(e, np.zeros(4), np.zeros(4), 0.05, 0.05)
+    with pytest.raises(ValueError, match="centre_clearance"):
+        compute_metrics(e, np.zeros(4), np.zeros(4), 0.05, 0.05, centre_clearance=-1.0)
+
+
+def test_fallback_pct_and_recovery_rounding():
+    assert fallback_pct([]) is None
+    assert fallback_pct([{"fallback": True}, {"fallback": False}, {}, {"fallback": True}]) == 50.0
+    assert recovery_time(np.r_[np.full(14, 0.1), 0.0], 0.05, 0.05) == 0.7  # not 0.7000000000000001
+
+
+@pytest.mark.parametrize("bad", [True, "0.05", None, float("nan")])
+def test_non_numeric_d_safe_and_dt_raise_value_error(bad):
+    with pytest.raises(ValueError, match="d_safe"):
+        compute_metrics([0.0], [0.0], [0.0], bad, 0.05)
+    with pytest.raises(ValueError, match="dt"):
+        compute_metrics([0.0], [0.0], [0.0], 0.05, bad)
