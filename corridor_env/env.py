@@ -12,7 +12,12 @@ from gymnasium import spaces
 from corridor_env import dynamics
 from corridor_env.costs import ParameterSet, get_parameter_set, quadratic
 from corridor_env.footprint import AisleClearance
-from corridor_env.geometry import HEADING_REFERENCES, tracking_errors_scalar, wrap_angle_scalar
+from corridor_env.geometry import (
+    HEADING_REFERENCES,
+    chord_headings,
+    tracking_errors_scalar,
+    wrap_angle_scalar,
+)
 from corridor_env.params import ROBOT_PARAM_NAMES, RobotParams
 from corridor_env.paths import ReferencePath, path_parameter_names
 from corridor_env.plant import PLANT_EFFECT_NAMES, Plant, PlantEffects
@@ -281,8 +286,7 @@ class CorridorTrackingEnv(gym.Env):
         n = max(n, 2 * len(self._ref_states))
         states, torques = self.path.preview(0, n + 1, self.params)
         if self.heading_reference == "chord":
-            d = np.diff(states[:, :2], axis=0)
-            heading = np.arctan2(d[:, 1], d[:, 0])
+            heading = chord_headings(states[:, :2])
         else:
             heading = states[:-1, 2]
         self._ref_states, self._ref_torques, self._ref_heading = states[:-1], torques[:-1], heading
@@ -303,6 +307,14 @@ class CorridorTrackingEnv(gym.Env):
         n = self.horizon + 1 if n is None else n
         self._ensure_reference(k + n + 1)
         return self._ref_states[k:k + n].copy(), self._ref_torques[k:k + n].copy()
+
+    def error_headings(self, k: int | None = None, n: int | None = None) -> np.ndarray:
+        """Reference headings (n,) used for the tracking errors from sample ``k`` (chord or tangent,
+        per ``heading_reference``)."""
+        k = self._k if k is None else k
+        n = self.horizon + 1 if n is None else n
+        self._ensure_reference(k + n + 1)
+        return self._ref_heading[k:k + n].copy()
 
     @property
     def state(self) -> np.ndarray:

@@ -52,8 +52,8 @@ class CorridorRenderer:
         env = self.env
         p = env.params
         n = env.n_samples
-        states = env._ref_states[:n]
-        heading = env._ref_heading[:n]
+        states, _ = env.reference_window(0, n)
+        heading = env.error_headings(0, n)
         ax = self.ax
         ax.clear()
         for off, style in ((p.aisle_width / 2, "k-"), (-p.aisle_width / 2, "k-"),
@@ -66,7 +66,7 @@ class CorridorRenderer:
         ax.fill(corners[:, 0], corners[:, 1], color="tab:orange", alpha=0.5)
         ax.arrow(X[0], X[1], 0.5 * math.cos(X[2]), 0.5 * math.sin(X[2]), width=0.02,
                  color="tab:red")
-        ref = env._ref_states[env.k]
+        ref = states[min(env.k, n - 1)]
         ax.plot(ref[0], ref[1], "bo", ms=3)
         ax.set_xlim(X[0] - self.view, X[0] + self.view)
         ax.set_ylim(X[1] - self.view, X[1] + self.view)

@@ -118,3 +118,19 @@ def get_scenario(name: str) -> Scenario:
     if name not in SCENARIOS:
         raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}, got {name!r}")
     return SCENARIOS[name]
+
+
+def episodes_of(name: str) -> tuple[str, dict[str, Any], list[dict[str, float] | None]]:
+    """(base scenario, path overrides, reset options per episode) of a scenario or multi-IC study.
+
+    A plain scenario is one episode with no options; a multi-IC study is its base scenario run once
+    per :data:`MULTI_IC_PAIRS` entry.
+    """
+    if name in SCENARIOS:
+        return name, {}, [None]
+    if name in MULTI_IC_STUDIES:
+        base, overrides = MULTI_IC_STUDIES[name]
+        return base, dict(overrides), [{"initial_lateral_error": lat, "initial_heading_error": psi}
+                                       for lat, psi in MULTI_IC_PAIRS]
+    raise ValueError(f"scenario must be one of {sorted(SCENARIOS) + sorted(MULTI_IC_STUDIES)}, "
+                     f"got {name!r}")

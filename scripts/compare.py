@@ -13,10 +13,12 @@ and initial state, their own observation layout.
 Writes ``comparison.json`` as ``{scenario: {controller: {metric: value, "action_ms": median compute
 per action, ...}}}``, ``comparison.md`` and ``e_lat_<scenario>.png`` (lateral error over time).
 The body metrics ``clearance_min`` / ``body_collision_pct`` of ``corridor_env.metrics`` are
-tabulated when the metrics module provides them. Extra keys per entry: ``wall_pct`` (% of samples
-with the centre beyond the wall clearance W_aisle/2 - W_robot/2, i.e. a heading-aligned body
-touches the aisle wall), ``fallback_pct`` (% of steps where the controller reported a fallback),
-``n_episodes``; multi-IC entries add ``<metric>_std`` and ``never_recovered`` (episode count).
+tabulated when the metrics module provides them. Extra keys per entry (all from
+``corridor_env.metrics``): ``collision_pct`` (% of samples with the centre beyond the wall clearance
+W_aisle/2 - W_robot/2, the env's ``info["collision"]``), ``fallback_pct`` (% of steps where the
+controller reported a fallback), ``infeasible_start`` (episodes whose first step the controller
+reported infeasible: the paper's N/A, the numbers are then those of its fallback), ``n_episodes``;
+multi-IC entries add ``<metric>_std`` and ``never_recovered`` (episode count).
 Episodes run in parallel over ``--n-jobs`` processes (joblib).
 """
 
@@ -32,29 +34,15 @@ from typing import Any
 
 import numpy as np
 
+from corridor_env.costs import VARIANTS
+from corridor_env.scenarios import episodes_of
+
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SCENARIOS = ("recovery_line", "recovery_circle", "multi_ic_line", "multi_ic_circle",
                      "multi_ic_line_alpha0")
-VARIANTS = ("standard", "hard", "soft_fixed", "soft_no_adaptive", "improved")
 KANAYAMA = {"kanayama": "kanayama1990", "kanayama_tl": "torque_limited"}
-#: Floating-point tolerance on the wall clearance (scenarios start exactly at |e_lat,0| = 0.10 m).
-_WALL_TOL = 1e-6
-TABLE_KEYS = ("latP95", "latMax", "lonP95", "psiP95", "viol_pct", "recovery_s", "wall_pct", "clearance_min",
-              "body_collision_pct", "fallback_pct", "action_ms")
-
-
-def episodes_of(scenario: str) -> tuple[str, dict[str, Any], list[dict[str, Any] | None]]:
-    """(base scenario, path overrides, reset options per episode) of a scenario or multi-IC study."""
-    from corridor_env import MULTI_IC_PAIRS, MULTI_IC_STUDIES, SCENARIOS
-
-    if scenario in SCENARIOS:
-        return scenario, {}, [None]
-    if scenario in MULTI_IC_STUDIES:
-        base, overrides = MULTI_IC_STUDIES[scenario]
-        return base, dict(overrides), [{"initial_lateral_error": lat, "initial_heading_error": psi}
-                                       for lat, psi in MULTI_IC_PAIRS]
-    raise ValueError(f"scenario must be one of {sorted(SCENARIOS) + sorted(MULTI_IC_STUDIES)}, "
-                     f"got {scenario!r}")
+TABLE_KEYS = ("latP95", "latMax", "lonP95", "psiP95", "viol_pct", "recovery_s", "collision_pct",
+              "clearance_min", "body_collision_pct", "fallback_pct", "action_ms")
 
 
 def _make(controller: str, rl_dirs: dict[str, str], base: str, env_kw: dict[str, Any],
@@ -87,6 +75,7 @@ def _make(controller: str, rl_dirs: dict[str, str], base: str, env_kw: dict[str,
 def run_task(scenario: str, controller: str, rl_dirs: dict[str, str], n_samples: int | None,
              nmpc_solver: str | None) -> dict[str, Any]:
     """All episodes of one (scenario, controller): per-episode metrics, e_lat series, step times."""
+    from corridor_env.metrics import fallback_pct
     from corridor_env.runner import run_episode
 
     base, overrides, options = episodes_of(scenario)
@@ -95,7 +84,6 @@ def run_task(scenario: str, controller: str, rl_dirs: dict[str, str], n_samples:
         env_kw["n_samples"] = n_samples
     t0 = time.perf_counter()
     env, policy = _make(controller, rl_dirs, base, env_kw, nmpc_solver)
-    wall = env.unwrapped.params.wall_clearance
     runs = []
     for opt in options:
         if hasattr(policy, "reset"):
@@ -107,9 +95,8 @@ def run_task(scenario: str, controller: str, rl_dirs: dict[str, str], n_samples:
             "e_lat": res.log.e_lat.tolist(),
             "t": res.log.t.tolist(),
             "step_s": res.log.solve_times_s().tolist(),
-            "wall_pct": float(100.0 * np.mean(np.abs(res.log.e_lat) > wall + _WALL_TOL)),
-            "fallback_pct": float(100.0 * np.mean([bool(i.get("fallback", False)) for i in info]))
-            if info else 0.0,
+            "fallback_pct": fallback_pct(info) or 0.0,
+            "infeasible_start": bool(info) and str(info[0].get("status", "")).startswith("infeasible"),
             "options": opt,
         })
     env.close()
@@ -131,7 +118,7 @@ def summarise(task: dict[str, Any]) -> dict[str, Any]:
             entry[f"{key}_std"] = agg["std"]
         never = sum(r["metrics"]["recovery_s"] is None for r in runs)
         entry["never_recovered"] = never
-    entry["wall_pct"] = float(np.mean([r["wall_pct"] for r in runs]))
+    entry["infeasible_start"] = sum(r["infeasible_start"] for r in runs)
     entry["fallback_pct"] = float(np.mean([r["fallback_pct"] for r in runs]))
     entry["action_ms"] = float(1e3 * np.median(np.concatenate([r["step_s"] for r in runs])))
     entry["n_episodes"] = len(runs)
@@ -143,7 +130,7 @@ def _fmt(value: Any, key: str) -> str:
         return "never" if key == "recovery_s" else "—"
     if isinstance(value, float) and not math.isfinite(value):
         return "—"
-    if key in ("viol_pct", "wall_pct", "fallback_pct", "body_collision_pct"):
+    if key in ("viol_pct", "collision_pct", "fallback_pct", "body_collision_pct"):
         return f"{value:.1f}"
     if key in ("action_ms", "recovery_s"):
         return f"{value:.2f}"
@@ -164,11 +151,15 @@ def write_markdown(results: dict[str, dict[str, dict[str, Any]]], path: Path, he
                     cell += f" ± {_fmt(m[f'{key}_std'], key)}"
                 cells.append(cell)
             notes = []
+            if m.get("infeasible_start"):
+                notes.append(f"**N/A in the paper's sense**: infeasible at the first step in "
+                             f"{m['infeasible_start']}/{m['n_episodes']} episodes; numbers are its "
+                             "fallback's")
             if m.get("fallback_pct", 0.0) > 0:
                 notes.append(f"fallback on {m['fallback_pct']:.1f}% of steps")
-            if m.get("wall_pct", 0.0) > 0:
+            if (m.get("collision_pct") or 0.0) > 0:
                 notes.append(f"**leaves the aisle** (centre beyond the wall clearance on "
-                             f"{m['wall_pct']:.1f}% of samples)")
+                             f"{m['collision_pct']:.1f}% of samples)")
             if (m.get("body_collision_pct") or 0.0) > 0:
                 notes.append(f"**body through the wall** on {m['body_collision_pct']:.1f}% of samples")
             if m.get("never_recovered"):
@@ -269,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
               + f"`  \nWall time {time.time() - t0:.0f} s on {args.n_jobs} processes. Lengths in m, angles "
               "in rad; multi-IC rows are mean ± std over the ten SPEC §5 pairs. action_ms: median compute "
               "per action (NMPC solve, network inference, control law), noisy on a shared machine. "
-              "wall_pct: % of samples with the centre's |e_lat| beyond the wall clearance (0.10 m); "
+              "collision_pct: % of samples with the centre's |e_lat| beyond the wall clearance (0.10 m); "
               "clearance_min / body_collision_pct: the rectangular body's smallest wall distance and "
               "% of samples with the body through a wall (corridor_env.metrics).\n\nRL models: "
               + (", ".join(f"{k} = `{v}`" for k, v in rl_dirs.items()) or "none"))

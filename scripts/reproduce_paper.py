@@ -17,6 +17,7 @@ import json
 import logging
 import sys
 import time
+from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +33,7 @@ from joblib import Parallel, delayed  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 import corridor_env  # noqa: E402,F401
-from controllers import NMPCPolicy  # noqa: E402
+from controllers import SOLVERS, NMPCPolicy  # noqa: E402
 from corridor_env.metrics import METRIC_KEYS, aggregate_metrics  # noqa: E402
 from corridor_env.render import offset_curve  # noqa: E402
 from corridor_env.runner import run_episode  # noqa: E402
@@ -64,8 +65,13 @@ class JobResult:
     metrics: dict[str, float | None]
     first_status: str
     first_success: bool
-    fallback_steps: int
+    fallback_steps: dict[str, int]  # fallback source -> number of steps
     series: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def infeasible_start(self) -> bool:
+        """The controller reported the first step infeasible (not merely a solver failure)."""
+        return not self.first_success and self.first_status.startswith("infeasible")
 
 
 def build_jobs(n_samples: int | None = None) -> list[Job]:
@@ -92,14 +98,18 @@ def run_job(job: Job, solver: str) -> JobResult:
     result = run_episode(env, policy, seed=0, options=dict(job.options) if job.options else None)
     env.close()
     info = result.log.policy_info
-    first = info[0] if info else {"status": "unknown", "success": True}
+    if not info:
+        raise RuntimeError(f"{job.controller} logged no per-step solver info (last_info); cannot tell "
+                           "a feasible first step from an infeasible one")
+    first = info[0]
     lg = result.log
     series = {"t": lg.t, "x": lg.state[:, 0], "y": lg.state[:, 1], "e_lat": lg.e_lat,
               "e_lon": lg.e_lon, "e_psi": lg.e_psi}
     if job.ic_index is None:
         series.update(x_ref=lg.reference[:, 0], y_ref=lg.reference[:, 1])
+    sources = Counter(str(i.get("fallback_source")) for i in info if i.get("fallback"))
     return JobResult(job, result.metrics, str(first.get("status")), bool(first.get("success")),
-                     int(sum(bool(i.get("fallback")) for i in info)), series)
+                     dict(sources), series)
 
 
 def tables_from_results(results: list[JobResult]) -> dict[str, dict[str, Any]]:
@@ -110,7 +120,7 @@ def tables_from_results(results: list[JobResult]) -> dict[str, dict[str, Any]]:
         tables[table] = {}
         for ctrl in dict.fromkeys(r.job.controller for r in rows):
             runs = [r for r in rows if r.job.controller == ctrl]
-            if any(not r.first_success for r in runs):
+            if any(r.infeasible_start for r in runs):
                 tables[table][ctrl] = None  # infeasible at the first step: the paper's N/A
             elif table in MULTI_SCENARIOS:
                 tables[table][ctrl] = aggregate_metrics([r.metrics for r in runs])
@@ -137,8 +147,20 @@ def _fmt(key: str, value: Any) -> str:
     return _FORMATS[key].format(value)
 
 
-def tables_markdown(tables: dict[str, dict[str, Any]], solver: str) -> str:
-    """The paper's table layout: one table per scenario, controllers as rows, metrics as columns."""
+def fallback_counts(results: list[JobResult]) -> dict[str, dict[str, Counter[str]]]:
+    """table -> controller -> fallback source -> steps, summed over a table's episodes."""
+    out: dict[str, dict[str, Counter[str]]] = {}
+    for r in results:
+        out.setdefault(r.job.table, {}).setdefault(r.job.controller, Counter()).update(r.fallback_steps)
+    return out
+
+
+def tables_markdown(tables: dict[str, dict[str, Any]], solver: str,
+                    fallbacks: dict[str, dict[str, Counter[str]]] | None = None) -> str:
+    """The paper's table layout: one table per scenario, controllers as rows, metrics as columns.
+
+    Under each table, the steps on which a shown controller used a documented fallback (e.g. the
+    IPOPT second chance after an SQP failure), so no row hides solver trouble."""
     lines = ["# Reproduced simulation study", "",
              f"Solver: `{solver}`. N/A: infeasible at the first step (hard corridor started outside it). "
              "Multi-IC rows: mean ± std over the ten initial conditions of SPEC §5. "
@@ -158,6 +180,11 @@ def tables_markdown(tables: dict[str, dict[str, Any]], solver: str) -> str:
             else:
                 cells = [_fmt(k, metrics[k]) for k in METRIC_KEYS]
             lines.append(f"| {ctrl} | " + " | ".join(cells) + " |")
+        used = {c: n for c, n in (fallbacks or {}).get(table, {}).items() if n and rows.get(c) is not None}
+        if used:
+            parts = [f"{c}: " + ", ".join(f"{k} × {src}" for src, k in sorted(n.items()))
+                     for c, n in used.items()]
+            lines += ["", "Fallback steps: " + "; ".join(parts)]
         lines.append("")
     return "\n".join(lines)
 
@@ -170,7 +197,7 @@ def plot_single(table: str, rows: list[JobResult], out: Path) -> None:
     d_safe = base.params.d_safe
     n = base.n_samples
     ref_states, _ = base.reference_window(0, n)
-    heading = base._ref_heading[:n]
+    heading = base.error_headings(0, n)
     env.close()
     fig, axes = plt.subplots(2, 2, figsize=(12, 8))
     ax = axes[0, 0]
@@ -225,7 +252,7 @@ def plot_multi(table: str, rows: list[JobResult], out: Path, d_safe: float) -> N
                 ax.plot(r.series["t"], r.series["e_lat"], lw=0.9)
         for off in (d_safe, -d_safe):
             ax.axhline(off, color="g", ls="--", lw=0.8)
-        na = any(not r.first_success for r in rows if r.job.controller == ctrl)
+        na = any(r.infeasible_start for r in rows if r.job.controller == ctrl)
         ax.set_title(ctrl + (" (N/A: fallback shown)" if na else ""), fontsize=9)
         ax.set_xlabel("t (s)")
         ax.set_xlim(0, 10)
@@ -238,7 +265,7 @@ def plot_multi(table: str, rows: list[JobResult], out: Path, d_safe: float) -> N
 
 
 def _label(r: JobResult) -> str:
-    return r.job.controller + ("" if r.first_success else " (N/A, fallback)")
+    return r.job.controller + (" (N/A, fallback)" if r.infeasible_start else "")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -246,7 +273,8 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("results/paper"), help="output directory")
     parser.add_argument("--jobs", type=int, default=2, help="parallel worker processes (default 2)")
-    parser.add_argument("--solver", default="sqp", help="NMPC solver (default: the fast default; 'ipopt')")
+    parser.add_argument("--solver", default="sqp", choices=SOLVERS,
+                        help="NMPC solver (default: sqp, the fast default; ipopt: the paper's settings)")
     parser.add_argument("--only", nargs="*", default=None,
                         help="restrict to these table keys (e.g. recovery_line multi_ic_circle)")
     parser.add_argument("--n-samples", type=int, default=None,
@@ -274,7 +302,7 @@ def main(argv: list[str] | None = None) -> int:
     tables = tables_from_results(results)
     tables = {k: v for k, v in tables.items() if v}
     (args.out / "tables.json").write_text(json.dumps(tables, indent=2))
-    (args.out / "tables.md").write_text(tables_markdown(tables, args.solver))
+    (args.out / "tables.md").write_text(tables_markdown(tables, args.solver, fallback_counts(results)))
     runs = [{"table": r.job.table, "controller": r.job.controller, "env_kwargs": dict(r.job.env_kwargs),
              "options": dict(r.job.options) if r.job.options else None, "first_status": r.first_status,
              "first_success": r.first_success, "fallback_steps": r.fallback_steps, "metrics": r.metrics}

@@ -10,6 +10,7 @@ from stable_baselines3 import PPO
 import corridor_env  # noqa: F401
 from controllers import RLPolicy
 from corridor_env.metrics import METRIC_KEYS
+from corridor_env.scenarios import episodes_of
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
 import compare  # noqa: E402
@@ -39,11 +40,13 @@ def test_compare_writes_json_markdown_and_figures(rl_dir, tmp_path):
         for ctrl, entry in table.items():
             assert set(METRIC_KEYS) <= set(entry), (scenario, ctrl)
             assert entry["action_ms"] >= 0.0 and entry["n_episodes"] == 1
-            assert 0.0 <= entry["wall_pct"] <= 100.0 and 0.0 <= entry["fallback_pct"] <= 100.0
+            assert 0.0 <= entry["collision_pct"] <= 100.0 and 0.0 <= entry["fallback_pct"] <= 100.0
         # the hard NMPC is infeasible from 0.10 m: its fallback shows in the table
         assert table["nmpc_hard"]["fallback_pct"] > 0.0
+        assert table["nmpc_hard"]["infeasible_start"] == 1 and table["nmpc_improved"]["infeasible_start"] == 0
     md = (out / "comparison.md").read_text()
     assert "## recovery_circle" in md and "rl_tiny" in md and "fallback on" in md
+    assert "N/A in the paper's sense" in md
     for scenario in data:
         assert (out / f"e_lat_{scenario}.png").stat().st_size > 1000
 
@@ -61,11 +64,11 @@ def test_compare_multi_ic_mean_and_std(rl_dir, tmp_path):
 
 
 def test_episodes_of_scenarios_and_studies():
-    base, overrides, options = compare.episodes_of("multi_ic_line_alpha0")
+    base, overrides, options = episodes_of("multi_ic_line_alpha0")
     assert base == "recovery_line" and overrides == {"angle": 0.0} and len(options) == 10
-    assert compare.episodes_of("recovery_circle") == ("recovery_circle", {}, [None])
+    assert episodes_of("recovery_circle") == ("recovery_circle", {}, [None])
     with pytest.raises(ValueError, match="scenario"):
-        compare.episodes_of("nope")
+        episodes_of("nope")
 
 
 def test_rl_and_nmpc_envs_share_the_initial_state(rl_dir):

@@ -54,3 +54,17 @@ def test_short_study_writes_the_schema(tmp_path):
     assert all(not r["first_success"] and "infeasible" in r["first_status"] for r in hard)
     assert (out / "recovery_line.png").stat().st_size > 0
     assert (out / "multi_ic_circle.png").stat().st_size > 0
+
+
+def test_only_an_infeasible_first_step_is_the_papers_na():
+    job = reproduce_paper.Job("recovery_line", "improved", {"scenario": "recovery_line"})
+    metrics = {k: 0.0 for k in METRIC_KEYS}
+    failed = reproduce_paper.JobResult(job, metrics, "Maximum_Iterations_Exceeded", False,
+                                       {"previous_plan": 1})
+    infeasible = reproduce_paper.JobResult(job, metrics, "infeasible_initial_state", False, {"soft": 3})
+    assert not failed.infeasible_start and infeasible.infeasible_start
+    assert reproduce_paper.tables_from_results([failed])["recovery_line"]["improved"] == metrics
+    assert reproduce_paper.tables_from_results([infeasible])["recovery_line"]["improved"] is None
+    md = reproduce_paper.tables_markdown(reproduce_paper.tables_from_results([failed]), "sqp",
+                                         reproduce_paper.fallback_counts([failed]))
+    assert "Fallback steps: improved: 1 × previous_plan" in md
