@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from controllers._api import as_batch, finish
 from corridor_env.dynamics import inverse_dynamics
 from corridor_env.env import GLOBAL_HEADER, PREVIEW_COLUMNS
 from corridor_env.params import RobotParams
@@ -53,6 +54,14 @@ from corridor_env.params import RobotParams
 KANAYAMA_GAINS = {"k_x": 10.0, "k_y": 64.0, "k_theta": 16.0}
 GAIN_RULES = ("kanayama1990", "torque_limited")
 _MIN_SPEED = 0.05
+#: Keyword overrides accepted by :meth:`KanayamaPolicy.from_env`.
+OVERRIDES = ("k_x", "k_y", "k_theta", "gains", "inner_time_constant")
+
+
+def _is_real(value: Any) -> bool:
+    """True for int/float (numpy scalars included), False for bool and anything else."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_))
 
 _H = len(GLOBAL_HEADER)
 _C = len(PREVIEW_COLUMNS)
@@ -67,13 +76,17 @@ class KanayamaPolicy:
         if gains not in GAIN_RULES:
             raise ValueError(f"gains must be one of {GAIN_RULES}, got {gains!r}")
         for name, value in (("k_x", k_x), ("k_y", k_y), ("k_theta", k_theta)):
-            if not math.isfinite(value) or value < 0.0:
-                raise ValueError(f"{name} must be finite and non-negative, got {value!r}")
-        if not isinstance(horizon, (int, np.integer)) or horizon < 1:
+            if not _is_real(value) or not math.isfinite(value) or value < 0.0:
+                raise ValueError(f"{name} must be a finite non-negative number, got {value!r}")
+        if (not isinstance(horizon, (int, np.integer)) or isinstance(horizon, (bool, np.bool_))
+                or horizon < 1):
             raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+        if inner_time_constant is not None and (not _is_real(inner_time_constant)
+                                                or not math.isfinite(inner_time_constant)
+                                                or inner_time_constant <= 0.0):
+            raise ValueError(f"inner_time_constant must be a positive finite number, "
+                             f"got {inner_time_constant!r}")
         t_i = params.dt if inner_time_constant is None else float(inner_time_constant)
-        if not math.isfinite(t_i) or t_i <= 0.0:
-            raise ValueError(f"inner_time_constant must be positive, got {inner_time_constant!r}")
         self.params = params
         self.horizon = int(horizon)
         self.k_x, self.k_y, self.k_theta = float(k_x), float(k_y), float(k_theta)
@@ -86,10 +99,17 @@ class KanayamaPolicy:
 
     @classmethod
     def from_env(cls, env: Any, **overrides: Any) -> KanayamaPolicy:
-        """Build from a ``CorridorTracking-v0`` env (its robot parameters and preview length)."""
+        """Build from a ``CorridorTracking-v0`` env (its robot parameters and preview length).
+
+        Overrides (names in :data:`OVERRIDES`): ``k_x``, ``k_y``, ``k_theta``, ``gains``,
+        ``inner_time_constant``; any other keyword raises ValueError.
+        """
         base = env.unwrapped
         if getattr(base, "obs_frame", "global") != "global":
             raise ValueError(f"env must use obs_frame='global', got {base.obs_frame!r}")
+        unknown = sorted(set(overrides) - set(OVERRIDES))
+        if unknown:
+            raise ValueError(f"unknown override(s) {unknown}; valid overrides: {list(OVERRIDES)}")
         return cls(base.params, base.horizon, **overrides)
 
     def reset(self) -> None:
@@ -134,13 +154,10 @@ class KanayamaPolicy:
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        """Normalised wheel torques for one observation (dim,) or a batch (n, dim)."""
-        obs = np.asarray(observation, dtype=np.float64)
-        single = obs.ndim == 1
-        batch = obs.reshape(1, -1) if single else obs
-        if batch.ndim != 2 or batch.shape[1] != self.obs_dim:
-            raise ValueError(f"observation must have shape ({self.obs_dim},) or (n, {self.obs_dim}), "
-                             f"got {obs.shape}")
+        """Normalised wheel torques for one observation (dim,) or a batch (n, dim).
+
+        A non-finite observation gives zero torque with status ``invalid_observation``."""
+        batch, single = as_batch(observation, self.obs_dim)
         actions = np.zeros((len(batch), 2), dtype=np.float32)
         infos = []
         for i, o in enumerate(batch):
@@ -154,5 +171,5 @@ class KanayamaPolicy:
             infos.append({"status": status, "success": status != "invalid_observation",
                           "solve_time_s": time.perf_counter() - t0, "iterations": 0, "slack_max": None,
                           "fallback": status == "invalid_observation", "saturated": sat})
-        self.last_info = infos[0] if single else infos
-        return (actions[0] if single else actions), state
+        action, self.last_info = finish(actions, infos, single)
+        return action, state

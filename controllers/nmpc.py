@@ -49,17 +49,22 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from controllers._api import as_batch, finish
 from controllers.nmpc_settings import NMPCSettings, settings_from_env
 from controllers.solvers import SolverOptions
 from corridor_env.costs import quadratic
 from corridor_env.dynamics import ACTION_DIM, STATE_DIM, euler_step, step
+from corridor_env.env import GLOBAL_HEADER, PREVIEW_COLUMNS
 from corridor_env.footprint import aisle_offset, body_points
-from corridor_env.geometry import lateral_error
+from corridor_env.geometry import chord_heading, lateral_error
 
 logger = logging.getLogger(__name__)
 
-ROW = STATE_DIM + ACTION_DIM  # one reference sample in P: state then feed-forward torque
-HEADER = 6  # global observation header: theta, v, omega, e_lat, e_lon, e_psi
+ROW = len(PREVIEW_COLUMNS)  # one reference sample in P and in the observation: state, then torque
+HEADER = len(GLOBAL_HEADER)  # global observation header: theta, v, omega, e_lat, e_lon, e_psi
+if ROW != STATE_DIM + ACTION_DIM:  # P's reference rows are the observation's preview rows
+    raise RuntimeError(f"PREVIEW_COLUMNS ({ROW}) must be the state and the input "
+                      f"({STATE_DIM} + {ACTION_DIM})")
 FOOTPRINT_SMOOTHING = 1e-3  # m, smooth corner maximum of the ``footprint`` variant
 
 
@@ -79,9 +84,12 @@ class NLPProblem:
     Decision vector ``w = [tau_0..tau_{N-1} (2 each), S_0..S_{N-1} (soft only),
     X_1..X_N (5 each, multiple shooting only)]``, time-major; constraints
     ``g = [model defects (multiple shooting), corridor rows]``.
+
+    ``fixed_rows=True`` (tests only) keeps the hard variant's rows i = 0 and 1, which the
+    measured state fixes, in the NLP (by default they are the pre-check, see the module doc).
     """
 
-    def __init__(self, settings: NMPCSettings) -> None:
+    def __init__(self, settings: NMPCSettings, fixed_rows: bool = False) -> None:
         self.settings = s = settings
         p = s.params
         N = s.horizon
@@ -137,16 +145,19 @@ class NLPProblem:
                 J += s.penalty(S[i])
 
         # Lateral errors e_lat,i, i = 0..N-1 [2.7], against the chord i -> i+1 [2.6].
-        e_lat = []
-        headings = []
-        for i in range(N):
-            if s.corridor_heading == "chord":
-                heading = ca.atan2(ref[i + 1][1] - ref[i][1], ref[i + 1][0] - ref[i][0])
-            else:
-                heading = ref[i][2]
-            headings.append(heading)
-            e_lat.append(lateral_error(X[i][0] - ref[i][0], X[i][1] - ref[i][1], heading,
-                                       ca.cos, ca.sin))
+        headings = [chord_heading(ref[i + 1][0] - ref[i][0], ref[i + 1][1] - ref[i][1], ca.atan2)
+                    if s.corridor_heading == "chord" else ref[i][2] for i in range(N)]
+
+        def lat(i: int, Xi: list[Any]) -> Any:
+            return lateral_error(Xi[0] - ref[i][0], Xi[1] - ref[i][1], headings[i], ca.cos, ca.sin)
+
+        e_lat = [lat(i, X[i]) for i in range(N)]
+        # e_lat,0 and e_lat,1 of the model's own prediction X_1 = f(X_0, tau_0) (single-shooting
+        # form, also for multiple shooting): fixed by the measured state, checked symbolically.
+        fixed = ca.vertcat(lat(0, X0), lat(1, euler_step(X0, u[0], p, ca.cos, ca.sin)))
+        if ca.depends_on(fixed, U):
+            raise RuntimeError("e_lat,0 and e_lat,1 must not depend on the inputs")
+        self.fixed_lateral = ca.Function("e_lat_fixed", [P], [fixed])
         d = p.d_safe
         g_cor: list[Any] = []
         lbg_cor: list[float] = []
@@ -157,9 +168,10 @@ class NLPProblem:
             # Rows i = 0, 1 are fixed by the measured state (no input moves x, y before i = 2):
             # checked before solving (see module doc) and left out of the NLP, where they would be
             # constant rows (zero Jacobian) in single shooting.
-            g_cor = e_lat[2:]
-            lbg_cor, ubg_cor = [-d] * (N - 2), [d] * (N - 2)
-            cor_block = (n_dyn, N - 2, 1)
+            first = 0 if fixed_rows else 2
+            g_cor = e_lat[first:]
+            lbg_cor, ubg_cor = [-d] * (N - first), [d] * (N - first)
+            cor_block = (n_dyn, N - first, 1)
         elif s.variant == "footprint":
             # Beyond the paper: the body corners' offsets from the centreline (osculating-circle
             # walls at reference i, corridor_env.footprint.aisle_offset) within W_aisle/2 - d_margin
@@ -236,20 +248,11 @@ class NLPProblem:
         return w
 
     def fixed_lateral_errors(self, P: np.ndarray) -> tuple[float, float]:
-        """e_lat,0 and e_lat,1 as in the NLP. Both are fixed by the measured state: X_0 is measured
-        and the Euler step moves x, y by the measured v, theta only, so no input changes them."""
-        p = self.settings.params
-        r = P[STATE_DIM:STATE_DIM + 3 * ROW].reshape(3, ROW)
-        x0, y0, th, v = P[0], P[1], P[2], P[3]
-        pts = ((x0, y0), (x0 + p.dt * v * math.cos(th), y0 + p.dt * v * math.sin(th)))
-        out = []
-        for i, (x, y) in enumerate(pts):
-            if self.settings.corridor_heading == "chord":
-                heading = math.atan2(r[i + 1, 1] - r[i, 1], r[i + 1, 0] - r[i, 0])
-            else:
-                heading = r[i, 2]
-            out.append(float(lateral_error(x - r[i, 0], y - r[i, 1], heading, math.cos, math.sin)))
-        return out[0], out[1]
+        """e_lat,0 and e_lat,1 of the NLP's own model and rows (:attr:`fixed_lateral`). Both are
+        fixed by the measured state: X_0 is measured and the Euler step moves x, y by the
+        measured v, theta only, so no input changes them (asserted symbolically at build)."""
+        e = self.fixed_lateral(P).full().ravel()
+        return float(e[0]), float(e[1])
 
 
 @dataclass
@@ -261,7 +264,6 @@ class _Warm:
     lam_w: np.ndarray
     lam_g: np.ndarray
     ref1: np.ndarray
-    ok: bool  # True if ``w`` comes from a successful solve
 
 
 @dataclass
@@ -278,6 +280,11 @@ class _Result:
 
 class NMPCPolicy:
     """NMPC controller with stable-baselines3's ``predict`` API (SPEC §4).
+
+    :meth:`predicted_inputs` / :meth:`last_solution` describe the plan whose first input was
+    applied at the last step: the main solve, the hard variant's soft fallback (layout of that
+    soft NLP), or the previous plan shifted (``previous_plan``); None after a feed-forward or zero
+    torque step.
 
     Build it with :meth:`from_env`. It acts from the observation alone (``obs_frame="global"``)
     and keeps one warm-start memory per env index of a batch. ``last_info`` after each
@@ -337,13 +344,7 @@ class NMPCPolicy:
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         """Normalised torques ``tau / torque_limit`` (float32 in [-1, 1]) for one observation
         ``(dim,)`` or a batch ``(n, dim)``; ``state`` is passed through unchanged."""
-        obs = np.asarray(observation, dtype=np.float64)
-        single = obs.ndim == 1
-        if single:
-            obs = obs[None, :]
-        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
-            raise ValueError(f"observation must have shape ({self.obs_dim},) or (n, {self.obs_dim}), "
-                             f"got {np.shape(observation)}")
+        obs, single = as_batch(observation, self.obs_dim)
         n = obs.shape[0]
         starts = None if episode_start is None else np.asarray(episode_start, dtype=bool).reshape(-1)
         if starts is not None and starts.size not in (1, n):
@@ -358,11 +359,8 @@ class NMPCPolicy:
             actions[i, 0] = min(max(a0, -1.0), 1.0)
             actions[i, 1] = min(max(a1, -1.0), 1.0)
             infos.append(info)
-        if single:
-            self.last_info = infos[0]
-            return actions[0], state
-        self.last_info = infos
-        return actions, state
+        action, self.last_info = finish(actions, infos, single)
+        return action, state
 
     def solve_global(self, state: np.ndarray, ref_states: np.ndarray, ref_torques: np.ndarray,
                      index: int = 0) -> tuple[np.ndarray, dict[str, Any]]:
@@ -378,14 +376,17 @@ class NMPCPolicy:
         return self._solve_params(P, index)
 
     def predicted_inputs(self, index: int = 0) -> np.ndarray | None:
-        """Torques tau_{k+i|k}, i = 0..N_p-1 (N·m, shape (N_p, 2)) of the last successful solve of
-        the main problem for env ``index`` (None before the first one)."""
+        """Torques tau_{k+i|k}, i = 0..N_p-1 (N·m, shape (N_p, 2)) of the plan applied at the last
+        step of env ``index``: the solution of the main problem, of the hard variant's soft
+        fallback, or the shifted previous plan; None if that step applied the feed-forward or
+        zero torque (or before the first step)."""
         w = self._solutions.get(index)
         N = self.settings.horizon
         return None if w is None else w[:ACTION_DIM * N].reshape(N, ACTION_DIM).copy()
 
     def last_solution(self, index: int = 0) -> np.ndarray | None:
-        """The unshifted decision vector of that solve (layout in :class:`NLPProblem`)."""
+        """The unshifted decision vector of that plan (layout in :class:`NLPProblem`: the main
+        problem's, or the soft fallback's when ``last_info["fallback_source"] == "soft"``)."""
         w = self._solutions.get(index)
         return None if w is None else w.copy()
 
@@ -429,6 +430,8 @@ class NMPCPolicy:
         if res.success:
             return res, guess, None
         retry = self._solve(self._extra_problem(twin), P, guess)
+        logger.debug("NMPC %s: %s failed (%s), IPOPT retry: %s", prob.settings.variant,
+                     self.settings.solver.name, res.status, retry.status)
         retry.status = f"{res.status}; ipopt: {retry.status}"
         retry.solve_time_s += res.solve_time_s
         retry.iterations += res.iterations
@@ -446,6 +449,8 @@ class NMPCPolicy:
 
     def _solve_params(self, P: np.ndarray, index: int) -> tuple[np.ndarray, dict[str, Any]]:
         if not math.isfinite(float(P.sum())):  # NaN or inf anywhere
+            self._solutions.pop(index, None)
+            logger.debug("NMPC env %d: invalid observation, fallback zero torque", index)
             return np.zeros(ACTION_DIM), self._info("invalid_observation", False, 0.0, 0, math.nan,
                                                      "zero")
         mem = self._memory.setdefault(index, {})
@@ -473,15 +478,19 @@ class NMPCPolicy:
             elapsed += fres.solve_time_s
             iters += fres.iterations
             if fres.success:
-                self._store(fb, fres, P, mem, "fallback", None)
+                self._store(fb, fres, P, mem, "fallback", index)
+                logger.debug("NMPC env %d: %s, fallback soft (%s)", index, res.status, fres.status)
                 return fres.w[:ACTION_DIM].copy(), self._info(res.status, False, elapsed, iters,
                                                               fres.slack_max, "soft")
             self._keep_shifted(fb, fguess, P, mem, "fallback")
-        if (guess is not None and warm is not None and warm.ok
+        if (guess is not None and warm is not None
                 and np.all(np.isfinite(guess[0][:ACTION_DIM]))):
             tau, source = guess[0][:ACTION_DIM].copy(), "previous_plan"
+            self._solutions[index] = guess[0].copy()
         else:
             tau, source = P[2 * STATE_DIM:STATE_DIM + ROW].copy(), "feedforward"
+            self._solutions.pop(index, None)
+        logger.debug("NMPC env %d: %s, fallback %s", index, res.status, source)
         tau = np.clip(np.nan_to_num(tau), -self._limit, self._limit)
         return tau, self._info(res.status, False, elapsed, iters, math.nan, source)
 
@@ -508,7 +517,7 @@ class NMPCPolicy:
         """Keep a successful solution, shifted one step along the time axis, as next warm start."""
         assert res.w is not None and res.lam_w is not None and res.lam_g is not None
         mem[key] = _Warm(res.w[prob.shift_w], res.lam_w[prob.shift_w], res.lam_g[prob.shift_g],
-                         P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), True)
+                         P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy())
         if index is not None:
             self._solutions[index] = res.w
 
@@ -516,11 +525,10 @@ class NMPCPolicy:
     def _keep_shifted(prob: NLPProblem, guess: tuple[np.ndarray, np.ndarray, np.ndarray],
                       P: np.ndarray, mem: dict[str, _Warm], key: str) -> None:
         """After a failure keep the previous plan, shifted once more, aligned in time."""
-        old = mem.get(key)
-        if old is not None:
+        if key in mem:
             x0, lam_w, lam_g = guess
             mem[key] = _Warm(x0[prob.shift_w], lam_w[prob.shift_w], lam_g[prob.shift_g],
-                             P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), old.ok)
+                             P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy())
 
     def _solve(self, prob: NLPProblem, P: np.ndarray,
                guess: tuple[np.ndarray, np.ndarray, np.ndarray]) -> _Result:

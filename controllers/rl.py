@@ -17,6 +17,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from controllers._api import as_batch, finish
+from corridor_env.dynamics import ACTION_DIM
+
 ALGOS = ("ppo", "sac")
 MODEL_FILE = "model.zip"
 VECNORM_FILE = "vecnormalize.pkl"
@@ -36,7 +39,8 @@ class RLPolicy:
     """A trained SB3 policy with the NMPC policies' ``predict`` API and ``last_info`` timing.
 
     ``last_info["solve_time_s"]`` is the inference time (normalisation + network forward pass).
-    Actions are deterministic by default and clipped to the action box ``[-1, 1]``.
+    Actions are deterministic by default and clipped to the action box ``[-1, 1]``; a non-finite
+    observation gives zero torque with status ``invalid_observation`` (as NMPC and Kanayama).
     """
 
     def __init__(self, model: Any, env_kwargs: dict[str, Any], algo: str,
@@ -100,21 +104,28 @@ class RLPolicy:
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        """Action(s) in the env's normalised units for one observation (dim,) or a batch (n, dim)."""
+        """Action(s) in the env's normalised units for one observation (dim,) or a batch (n, dim).
+
+        Like the other controllers, a non-finite observation gives zero torque with status
+        ``invalid_observation`` (``success`` False, ``fallback`` True) instead of an exception;
+        the finite rows of a batch go through the network as usual. A wrong shape raises
+        ValueError."""
         t0 = time.perf_counter()
-        obs = np.asarray(observation, dtype=np.float32)
-        single = obs.ndim == 1
-        batch = obs.reshape(1, -1) if single else obs
-        if batch.ndim != 2 or batch.shape[1] != self.obs_dim:
-            raise ValueError(f"observation must have shape ({self.obs_dim},) or (n, {self.obs_dim}) "
-                             f"(env built with {self.env_kwargs}), got {obs.shape}")
-        if not np.all(np.isfinite(batch)):
-            raise ValueError("observation must be finite")
-        action, _ = self.model.predict(self._normalize(batch), deterministic=deterministic)
-        action = np.clip(np.asarray(action, dtype=np.float32).reshape(len(batch), -1), -1.0, 1.0)
+        batch, single = as_batch(observation, self.obs_dim, np.float32,
+                                 f" (env built with {self.env_kwargs})")
+        n = len(batch)
+        finite = np.isfinite(batch).all(axis=1)
+        action = np.zeros((n, ACTION_DIM), dtype=np.float32)
+        if finite.any():
+            good = batch if finite.all() else batch[finite]
+            out, _ = self.model.predict(self._normalize(good), deterministic=deterministic)
+            action[finite] = np.clip(np.asarray(out, dtype=np.float32).reshape(len(good), -1),
+                                     -1.0, 1.0)
         elapsed = time.perf_counter() - t0
-        per = elapsed / len(batch)
+        per = elapsed / n
         infos = [{"status": "ok", "success": True, "solve_time_s": per, "iterations": 0,
-                  "slack_max": None, "fallback": False} for _ in range(len(batch))]
-        self.last_info = infos[0] if single else infos
-        return (action[0] if single else action), state
+                  "slack_max": None, "fallback": False} if ok else
+                 {"status": "invalid_observation", "success": False, "solve_time_s": per,
+                  "iterations": 0, "slack_max": None, "fallback": True} for ok in finite]
+        action, self.last_info = finish(action, infos, single)
+        return action, state

@@ -40,7 +40,8 @@ class SolverOptions:
         if (not isinstance(self.max_iter, int) or isinstance(self.max_iter, bool)
                 or self.max_iter < 1):
             raise ValueError(f"max_iter must be a positive integer, got {self.max_iter!r}")
-        if not isinstance(self.tol, (int, float)) or not math.isfinite(self.tol) or self.tol <= 0:
+        if (not isinstance(self.tol, (int, float)) or isinstance(self.tol, bool)
+                or not math.isfinite(self.tol) or self.tol <= 0):
             raise ValueError(f"tol must be positive and finite, got {self.tol!r}")
         if not isinstance(self.jit, bool):
             raise ValueError(f"jit must be True or False, got {self.jit!r}")

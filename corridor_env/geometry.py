@@ -39,10 +39,17 @@ def wrap_angle(angle: Any) -> Any:
     return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
 
 
+def chord_heading(dx: Any, dy: Any, atan2: Callable = np.arctan2) -> Any:
+    """Chord heading [2.6] theta_ref,i = atan2(y_{i+1} - y_i, x_{i+1} - x_i) from the chord
+    ``dx = x_{i+1} - x_i``, ``dy = y_{i+1} - y_i``. ``atan2`` picks the backend (numpy arrays by
+    default, ``math.atan2`` for floats, ``casadi.atan2`` for symbols)."""
+    return atan2(dy, dx)
+
+
 def chord_headings(xy: np.ndarray) -> np.ndarray:
     """theta_ref,i = atan2(y_{i+1} - y_i, x_{i+1} - x_i) for an (n, 2) array; returns (n - 1,)."""
     d = np.diff(np.asarray(xy, dtype=np.float64), axis=0)
-    return np.arctan2(d[:, 1], d[:, 0])
+    return chord_heading(d[:, 0], d[:, 1])
 
 
 def tracking_errors(state: np.ndarray, ref_xy: np.ndarray, heading: np.ndarray

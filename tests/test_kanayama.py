@@ -9,6 +9,7 @@ import pytest
 import corridor_env  # noqa: F401
 from controllers import KanayamaPolicy
 from controllers.kanayama import KANAYAMA_GAINS
+from corridor_env.dynamics import inverse_dynamics
 from corridor_env.runner import run_episode
 
 
@@ -68,12 +69,34 @@ def test_recovers_into_the_corridor_on_recovery_line_and_stays():
 
 
 def test_published_gains_stay_within_the_torque_limit():
+    """The controller's own output (before the env clips) is within the limit, and its
+    ``saturated`` flag is set exactly when the raw inverse-dynamics demand exceeds the limit."""
     env = make("recovery_line", n_samples=60)
     pol = KanayamaPolicy.from_env(env)
-    res = run_episode(env, pol, seed=0)
-    assert np.all(np.abs(res.log.torque) <= env.unwrapped.params.torque_limit + 1e-9)
-    assert any(i["saturated"] for i in res.log.policy_info)  # the published gains saturate here
-    assert all(np.isfinite(i["solve_time_s"]) for i in res.log.policy_info)
+    p = pol.params
+    obs, _ = env.reset(seed=0)
+    flags = []
+    for _ in range(59):
+        action, _ = pol.predict(obs)
+        info = pol.last_info
+        assert np.all(np.abs(action) <= 1.0) and np.isfinite(info["solve_time_s"])
+        # the raw demand, recomputed from the control law (commands + deadbeat inner loop)
+        v_c, w_c = pol.commands(obs)
+        row0, row1 = obs[6:13].astype(float), obs[13:20].astype(float)
+        raw = inverse_dynamics((row1[3] - row0[3]) / p.dt + (v_c - float(obs[1])) / p.dt,
+                               (row1[4] - row0[4]) / p.dt + (w_c - float(obs[2])) / p.dt, p)
+        peak = float(np.max(np.abs(raw)))
+        assert info["saturated"] == (peak > p.torque_limit)
+        if info["saturated"]:  # scaled back onto the limit, ratio of the two wheels kept
+            assert float(np.max(np.abs(action))) == pytest.approx(1.0, abs=1e-6)
+            np.testing.assert_allclose(action, raw / peak, rtol=1e-5, atol=1e-6)
+        else:
+            np.testing.assert_allclose(action, raw / p.torque_limit, rtol=1e-5, atol=1e-6)
+        flags.append(info["saturated"])
+        obs, _, term, trunc, _ = env.step(action)
+        if term or trunc:
+            break
+    assert any(flags)  # the published gains saturate on this robot (see the module doc)
 
 
 def test_batch_matches_single():
@@ -93,6 +116,14 @@ def test_bad_input():
         KanayamaPolicy.from_env(env, gains="tuned")
     with pytest.raises(ValueError, match="k_y"):
         KanayamaPolicy.from_env(env, k_y=-1.0)
+    with pytest.raises(ValueError, match="k_gain"):  # unknown keyword: ValueError, not TypeError
+        KanayamaPolicy.from_env(env, k_gain=1.0)
+    for name, bad in (("k_x", "10"), ("k_theta", None), ("k_y", True), ("inner_time_constant", "0.1"),
+                      ("inner_time_constant", True), ("inner_time_constant", 0.0)):
+        with pytest.raises(ValueError, match=name):
+            KanayamaPolicy.from_env(env, **{name: bad})
+    with pytest.raises(ValueError, match="horizon"):
+        KanayamaPolicy(env.unwrapped.params, True)
     with pytest.raises(ValueError, match="obs_frame"):
         KanayamaPolicy.from_env(make(obs_frame="robot"))
     pol = KanayamaPolicy.from_env(env)

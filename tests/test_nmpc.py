@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import os
 
@@ -104,11 +105,40 @@ def test_overrides_and_bad_input():
         NMPCPolicy.from_env(env, qpsol="osqp")
     with pytest.raises(ValueError, match="jit"):
         NMPCPolicy.from_env(env, jit="yes")
+    for bad in (True, "1e-6", None):  # booleans are not numbers here
+        with pytest.raises(ValueError, match="tol"):
+            NMPCPolicy.from_env(env, tol=bad)
+    with pytest.raises(ValueError, match="max_iter"):
+        NMPCPolicy.from_env(env, max_iter=True)
+    with pytest.raises(ValueError, match="horizon"):
+        NMPCPolicy.from_env(env, horizon=True)
     assert NMPCPolicy.from_env(env, shooting="multiple").settings.solver.qp_solver("multiple") == "qrqp"
     with pytest.raises(ValueError, match="obs_frame"):
         NMPCPolicy.from_env(make_env(obs_frame="robot"))
     with pytest.raises(ValueError, match="observation"):
         policy("improved").predict(np.zeros(5))
+
+
+def test_one_chord_heading_for_numpy_math_casadi_and_the_precheck():
+    import casadi as ca
+
+    from corridor_env.geometry import chord_heading, chord_headings
+
+    rng = np.random.default_rng(3)
+    xy = rng.normal(size=(6, 2))
+    d = np.diff(xy, axis=0)
+    ref = chord_headings(xy)
+    np.testing.assert_array_equal(ref, np.arctan2(d[:, 1], d[:, 0]))
+    for (dx, dy), h in zip(d, ref, strict=True):
+        assert chord_heading(dx, dy, math.atan2) == pytest.approx(h, abs=1e-15)
+        assert float(chord_heading(ca.DM(dx), ca.DM(dy), ca.atan2)) == pytest.approx(h, abs=1e-15)
+    # the hard pre-check is the NLP's own rows: e_lat,0 is the env's e_lat at reset
+    env = make_env("recovery_circle")
+    pol = policy("hard", "recovery_circle")
+    obs, info = env.reset(options={"initial_lateral_error": 0.03, "initial_heading_error": 0.1})
+    pol._act(obs.astype(np.float64), 0)
+    e0, _ = pol.problem.fixed_lateral_errors(pol._P)
+    assert e0 == pytest.approx(info["e_lat"], abs=1e-5)  # float32 observation
 
 
 def test_policy_holds_no_env():
@@ -209,6 +239,40 @@ def test_hard_infeasible_exactly_outside_corridor(e_lat):
     assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
     if outside:
         assert li["fallback_source"] == "soft"
+        # the applied plan is the soft fallback's, not an older main-problem plan
+        assert pol.last_solution().size == pol._extra_problem("soft").n_w
+    limit = env.unwrapped.params.torque_limit
+    np.testing.assert_allclose(pol.predicted_inputs()[0], action * limit, rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("shooting", ["single", "multiple"])
+def test_hard_nlp_with_fixed_rows_is_infeasible_exactly_outside_corridor(shooting):
+    """The NLP itself, rows i = 0 and 1 kept (test-only ``fixed_rows``), solved by IPOPT: it is
+    infeasible exactly when |e_lat,0| or |e_lat,1| exceeds d_safe, which is the pre-check."""
+    env = make_env("recovery_line")
+    s = settings_from_env(env, "hard", "ipopt", shooting=shooting)
+    prob = NLPProblem(s, fixed_rows=True)
+    assert prob.n_g == NLPProblem(s).n_g + 2
+    d = env.unwrapped.params.d_safe
+    pol = policy("hard")
+    seen = set()
+    for e_lat, e_psi in ((0.0, 0.0), (0.045, 0.0), (-0.0495, 0.0), (0.0505, 0.0), (-0.06, 0.0),
+                         (0.0497, 0.3), (-0.0497, -0.3), (0.0497, -0.3)):
+        obs, _ = env.reset(options={"initial_lateral_error": e_lat, "initial_heading_error": e_psi})
+        pol._act(obs.astype(np.float64), 0)  # fills pol._P (the parameter vector) from obs
+        P = pol._P.copy()
+        e0, e1 = prob.fixed_lateral_errors(P)
+        assert e0 == pytest.approx(e_lat, abs=1e-6)
+        outside = abs(e0) > d or abs(e1) > d
+        seen.add((abs(e0) > d, abs(e1) > d))
+        w0 = prob.initial_guess(P)
+        prob.step(w0, P, np.zeros(prob.n_w), np.zeros(prob.n_g))
+        stats = prob.step.stats()
+        assert bool(stats["success"]) == (not outside), (e_lat, e_psi, e0, e1, stats["return_status"])
+        if outside:
+            assert "nfeasib" in stats["return_status"], stats["return_status"]
+    # starts on both sides of d_safe, including e_lat,0 inside with e_lat,1 outside
+    assert {(False, False), (True, True), (False, True)} <= seen, seen
 
 
 def test_every_predicted_input_within_bounds_all_variants():
@@ -230,7 +294,7 @@ def test_every_predicted_input_within_bounds_all_variants():
 
 
 # ---------------------------------------------------------------- failure handling
-def test_solver_exception_and_nan_give_documented_fallbacks(monkeypatch):
+def test_solver_exception_and_nan_give_documented_fallbacks(monkeypatch, caplog):
     env = make_env()
     pol = NMPCPolicy.from_env(env, variant="improved")
     obs, _ = env.reset()
@@ -246,18 +310,32 @@ def test_solver_exception_and_nan_give_documented_fallbacks(monkeypatch):
 
     monkeypatch.setattr(pol.problem, "step", Broken())
     pol._extra["ipopt"] = pol.problem  # the IPOPT retry fails the same way
-    action, _ = pol.predict(obs)
+    prev = pol.predicted_inputs()
+    with caplog.at_level(logging.DEBUG, logger="controllers.nmpc"):
+        action, _ = pol.predict(obs)
     info = pol.last_info
     assert not info["success"] and info["fallback"] and info["fallback_source"] == "previous_plan"
     assert "exception" in info["status"]
     assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
+    # the retry and the fallback are logged at debug level, with status and source
+    msgs = [r.getMessage() for r in caplog.records if r.levelno == logging.DEBUG]
+    assert any("IPOPT retry" in m and "exception" in m for m in msgs), msgs
+    assert any("fallback previous_plan" in m and "exception" in m for m in msgs), msgs
+    # the applied plan is the previous one shifted one step (last input repeated)
+    plan = pol.predicted_inputs()
+    np.testing.assert_array_equal(plan[:-1], prev[1:])
+    np.testing.assert_array_equal(plan[-1], prev[-1])
+    limit = env.unwrapped.params.torque_limit
+    np.testing.assert_allclose(plan[0], action * limit, rtol=1e-6, atol=1e-6)
     pol.reset()
     action, _ = pol.predict(obs)
     assert pol.last_info["fallback_source"] == "feedforward" and np.all(np.abs(action) <= 1.0)
+    assert pol.predicted_inputs() is None and pol.last_solution() is None  # no plan applied
     bad = obs.copy()
     bad[10] = np.nan
     action, _ = pol.predict(bad)
     assert pol.last_info["fallback_source"] == "zero" and np.all(action == 0.0)
+    assert pol.predicted_inputs() is None
 
 
 def test_no_solver_output_on_stdout(capfd):

@@ -79,6 +79,28 @@ def test_rl_policy_rejects_mismatched_observations(ppo_dir):
         RLPolicy.load(ppo_dir / "missing")
 
 
+def test_rl_policy_non_finite_observation_gives_zero_torque(ppo_dir):
+    """Same documented fallback as NMPC and Kanayama: zero torque, status invalid_observation."""
+    pol = RLPolicy.load(ppo_dir)
+    env = pol.make_env("recovery_line", n_samples=20)
+    obs0 = env.reset(seed=0)[0]
+    obs1 = env.step(np.array([0.2, 0.1]))[0]
+    good, _ = pol.predict(obs0)
+    bad = obs0.copy()
+    bad[2] = np.nan
+    action, _ = pol.predict(bad)
+    assert np.all(action == 0.0) and action.shape == good.shape
+    info = pol.last_info
+    assert info["status"] == "invalid_observation" and not info["success"] and info["fallback"]
+    inf = obs1.copy()
+    inf[-1] = np.inf
+    batch, _ = pol.predict(np.stack([obs0, inf, obs1]))
+    assert [i["status"] for i in pol.last_info] == ["ok", "invalid_observation", "ok"]
+    np.testing.assert_array_equal(batch[1], 0.0)
+    np.testing.assert_allclose(batch[0], good, rtol=1e-5, atol=1e-7)  # batched matmul rounding
+    np.testing.assert_allclose(batch[2], pol.predict(obs1)[0], rtol=1e-5, atol=1e-7)
+
+
 def _controllers(ppo_dir):
     rl = RLPolicy.load(ppo_dir)
     env = gym.make("CorridorTracking-v0", scenario="recovery_line", n_samples=15)
