@@ -3,8 +3,10 @@
 For each scenario and variant, all solver configurations (solver, QP solver, shooting) run their closed
 loops in lockstep: every step calls each configuration once, in rotating order, so the load of a
 shared machine hits them alike. Reported per configuration: median and p99 of the solver wall
-time (``last_info["solve_time_s"]``), the median of ``predict`` (Python overhead included), and
-the speed-up over IPOPT with the same shooting (IPOPT median / this median).
+time (``last_info["solve_time_s"]``), the median of ``predict`` (Python overhead included), the
+speed-up over IPOPT with the same shooting (IPOPT median / this median), and the percentage of
+steps whose default-solver solve failed and was retried by IPOPT on the same NLP (the status
+``"...; ipopt: ..."``; cold starts, solved by IPOPT by design, are not counted; 0 for IPOPT).
 
     python scripts/bench_solvers.py [--n-samples 631] [--out results/bench_solvers.json]
 """
@@ -55,7 +57,7 @@ def bench_case(scenario: str, variant: str, n_samples: int, jit: bool
         name = f"{solver}-{qpsol}/{shooting}" if qpsol else f"{solver}/{shooting}"
         name += "+jit" if use_jit else ""
         runs.append({"name": name, "env": env, "pol": pol, "obs": obs,
-                     "solve": [], "predict": [], "fallback": 0, "e_lat": []})
+                     "solve": [], "predict": [], "fallback": 0, "retry": 0, "e_lat": []})
     for k in range(n_samples - 1):
         order = runs[k % len(runs):] + runs[:k % len(runs)]
         for r in order:
@@ -65,6 +67,7 @@ def bench_case(scenario: str, variant: str, n_samples: int, jit: bool
             info = r["pol"].last_info
             r["solve"].append(info["solve_time_s"])
             r["fallback"] += bool(info["fallback"])
+            r["retry"] += "; ipopt: " in info["status"]
             r["obs"], _, _, _, step_info = r["env"].step(action)
             r["e_lat"].append(step_info["e_lat"])
     out = {}
@@ -75,6 +78,7 @@ def bench_case(scenario: str, variant: str, n_samples: int, jit: bool
                           "solve_p99_ms": float(np.percentile(solve, 99)),
                           "predict_median_ms": float(np.median(pred)),
                           "fallback_steps": r["fallback"],
+                          "ipopt_retry_pct": 100.0 * r["retry"] / max(len(r["solve"]), 1),
                           "e_lat": r["e_lat"]}
     ref = np.asarray(out["ipopt/multiple"]["e_lat"])
     for name, row in out.items():
@@ -106,15 +110,17 @@ def main() -> None:
           f"{platform.processor() or platform.machine()}, shared machine (noisy).")
     print("speed-up = IPOPT median / this median, IPOPT with the same shooting.\n")
     print("| scenario | variant | solver/shooting | solve median ms | solve p99 ms | predict median ms "
-          "| speed-up solve | speed-up predict | fallback steps | max abs de_lat vs ipopt m |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| speed-up solve | speed-up predict | fallback steps | IPOPT retry % "
+          "| max abs de_lat vs ipopt m |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for scenario, by_var in results.items():
         for variant, by_cfg in by_var.items():
             for name, r in by_cfg.items():
                 print(f"| {scenario} | {variant} | {name} | {r['solve_median_ms']:.3f} | "
                       f"{r['solve_p99_ms']:.3f} | {r['predict_median_ms']:.3f} | "
                       f"{r['speedup_solve_vs_ipopt']:.1f}x | {r['speedup_predict_vs_ipopt']:.1f}x | "
-                      f"{r['fallback_steps']} | {r['max_abs_de_lat_vs_ipopt_m']:.1e} |")
+                      f"{r['fallback_steps']} | {r['ipopt_retry_pct']:.1f} | "
+                      f"{r['max_abs_de_lat_vs_ipopt_m']:.1e} |")
     print(f"\nTarget (issue 3): improved, default solver ({DEFAULT}): median predict <= "
           f"{TARGET_MS} ms and >= {TARGET_SPEEDUP:.0f}x faster than IPOPT (predict, Python included).")
     for scenario in SCENARIOS:
