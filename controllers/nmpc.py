@@ -22,7 +22,8 @@ Failure handling (never an exception, NaN or out-of-bounds action mid-episode), 
 
 * ``hard``: the corridor rows i = 0 and i = 1 are fixed by the measured state (X_0 is measured,
   and the Euler step moves x, y with the measured v, theta), so no input can satisfy them if they
-  are violated. They are checked before solving: ``|e_lat,0| > d_safe`` gives status
+  are violated. They are checked before solving, on the NLP's own expressions of the two rows
+  (``NLPProblem.fixed_lateral``; input independence asserted at build): ``|e_lat,0| > d_safe`` gives status
   ``"infeasible_initial_state"`` (the paper's N/A), ``|e_lat,1| > d_safe`` gives
   ``"infeasible_first_prediction"``; ``success`` is False.
 * Cold starts (first step of an episode, or after the hard plan was void) are solved by IPOPT on
@@ -36,6 +37,10 @@ Failure handling (never an exception, NaN or out-of-bounds action mid-episode), 
 * Otherwise: the previous successful plan's input for this step (``"previous_plan"``), else the
   reference feed-forward torque tau_ref,0 (``"feedforward"``), clipped to the torque bounds. A
   non-finite observation gives zero torque (``"zero"``).
+
+Every fallback and every IPOPT retry is logged at DEBUG level (status and source).
+``predicted_inputs()`` / ``last_solution()`` return the plan that was applied (main solve, soft
+fallback or shifted previous plan), None after a feed-forward or zero-torque step.
 """
 
 from __future__ import annotations
