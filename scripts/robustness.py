@@ -25,6 +25,12 @@ Outputs in ``--out``: ``robustness.json`` (``meta``, ``conditions``, ``results``
 ``episodes``: every episode's metrics), ``robustness.md`` (means ± 95% CI), ``axis_<axis>.png``
 (metric vs level per controller) and ``heatmap_<metric>.png`` (controller x condition).
 
+Two standard deviations, on purpose: the ``std`` here is the *sample* std (ddof=1), as a confidence
+interval needs (half-width ``t_0.975,n-1 · s / sqrt(n)``); the paper's "mean ± std" over ten ICs
+(``corridor_env.metrics.aggregate_metrics``) is the *population* std
+(ddof=0). The fallback % is ``corridor_env.metrics.fallback_pct`` (0 for controllers without policy
+infos); every other per-episode metric is ``corridor_env.runner.run_episode``'s.
+
 Parallelism: joblib over all cores (``--n-jobs``, default -1) with one task per (condition,
 controller). The same sweep runs on a cluster by choosing another joblib backend, one line:
 ``with joblib.parallel_config(backend="dask"):`` around the call (after ``dask.distributed.Client(
@@ -138,6 +144,7 @@ def _policy_and_env(controller: str, rl_dirs: dict[str, str], cond: Condition, e
 def run_task(cond: Condition, controller: str, seeds: list[int], n_samples: int | None,
              rl_dirs: dict[str, str]) -> dict[str, Any]:
     """Every seeded episode of one (condition, controller): the per-episode metrics."""
+    from corridor_env.metrics import fallback_pct
     from corridor_env.runner import run_episode
 
     t0 = time.perf_counter()
@@ -161,9 +168,8 @@ def run_task(cond: Condition, controller: str, seeds: list[int], n_samples: int 
             episodes.append({"seed": seed, "error": f"{type(exc).__name__}: {exc}"})
             continue
         m = dict(res.metrics)
-        info = res.log.policy_info
-        m["fallback_pct"] = (float(100.0 * np.mean([bool(i.get("fallback", False)) for i in info]))
-                             if info else 0.0)
+        fb = fallback_pct(res.log.policy_info)
+        m["fallback_pct"] = 0.0 if fb is None else fb  # no policy infos (e.g. Kanayama): no fallback
         base = env.unwrapped
         episodes.append({"seed": seed, "metrics": m,
                          "initial": [float(res.log.e_lat[0]), float(res.log.e_psi[0])],
@@ -191,7 +197,8 @@ def t_quantile_975(df: int) -> float:
 
 
 def summarise(values: Iterable[float | None]) -> dict[str, Any]:
-    """mean, std (sample), ci95 (half-width), n, and n_none (episodes where the metric is None)."""
+    """mean, std (sample std, ddof=1 - not the paper's population std of ``aggregate_metrics``),
+    ci95 (Student-t half-width), n, and n_none (episodes where the metric is None)."""
     vals = list(values)
     arr = np.array([v for v in vals if v is not None and np.isfinite(v)], dtype=np.float64)
     n = int(arr.size)
@@ -246,7 +253,9 @@ def write_markdown(results: list[dict[str, Any]], meta: dict[str, Any], path: Pa
              f"e_psi,0 ~ U(±{IC_RANGE[1]} rad)), {meta['n_samples'] or 'scenario'} samples per episode; "
              "mean ± 95% CI (Student t). Lengths in mm. `t` is the controller's mean compute per step "
              "(noisy: shared machine). Plant effects: corridor_env.plant; the controllers keep the "
-             "nominal model.", ""]
+             "nominal model.", "",
+             "The CI uses the sample std (ddof=1); the ± of the paper tables (metrics.aggregate_metrics) "
+             "is the population std (ddof=0) over the ICs, not a CI.", ""]
     axes: dict[str, list[dict[str, Any]]] = {}
     for r in results:
         axes.setdefault(r["axis"], []).append(r)

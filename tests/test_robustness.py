@@ -71,6 +71,7 @@ def test_sweep_output_schema_on_a_tiny_grid(tmp_path):
     assert res[("payload=0 kg", "kanayama")]["metrics"] == res[("delay=0 samples", "kanayama")]["metrics"]
     md = (out / "robustness.md").read_text()
     assert "## payload" in md and "## delay" in md and "nmpc_improved" in md and "±" in md
+    assert "sample std (ddof=1)" in md  # the CI's std, not the paper tables' population std
     for name in ("axis_payload.png", "axis_delay.png", "heatmap_body_collision_pct.png"):
         assert (out / name).stat().st_size > 0
     (out / "robustness.md").unlink()
