@@ -134,12 +134,27 @@ class PlantEffects:
 
     @property
     def is_nominal(self) -> bool:
-        """True when no effect can be active (every value zero, Euler with one step)."""
-        return all(_zero(getattr(self, n)) for n in _FLOAT_FIELDS + _INT_FIELDS if n != "payload_inertia") \
-            and _zero(self.payload_inertia) and self.integrator == "euler" and self.substeps == 1
+        """True when no effect can be active (every value zero, Euler with one step, no noise)."""
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        return nominal_dynamics(values) and not has_noise(values)
 
 
 PLANT_EFFECT_NAMES: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(PlantEffects))
+
+
+_DYNAMICS = tuple(n for n in _FLOAT_FIELDS + _INT_FIELDS if n not in _NOISE)
+
+
+def nominal_dynamics(values: Mapping[str, Any]) -> bool:
+    """True when ``values`` (settings, ranges allowed, or one episode's draws) leave the dynamics
+    nominal: every dynamics effect zero (measurement noise aside), Euler with one step."""
+    return (all(_zero(values[n]) for n in _DYNAMICS)
+            and values["integrator"] == "euler" and values["substeps"] == 1)
+
+
+def has_noise(values: Mapping[str, Any]) -> bool:
+    """True when ``values`` set some measurement noise."""
+    return not all(_zero(values[n]) for n in _NOISE)
 
 
 def _zero(value: Any) -> bool:
@@ -199,13 +214,8 @@ class Plant:
         p = self.nominal_params
         self.params = p.replace(mass=p.mass + v["payload_mass"], inertia=p.inertia + v["payload_inertia"])
         self._sub_params = self.params.replace(dt=self.params.dt / v["substeps"])
-        self.active = not (v["payload_mass"] == 0 and v["payload_inertia"] == 0
-                           and v["rolling_resistance"] == 0 and v["viscous_friction"] == 0
-                           and v["torque_bias_r"] == 0 and v["torque_bias_l"] == 0
-                           and v["torque_noise_std"] == 0 and v["actuator_lag"] == 0
-                           and v["input_delay"] == 0 and v["integrator"] == "euler"
-                           and v["substeps"] == 1)
-        self.noisy = any(v[n] > 0 for n in _NOISE)
+        self.active = not nominal_dynamics(v)
+        self.noisy = has_noise(v)
         self._buffer = [np.zeros(2) for _ in range(v["input_delay"])]
         self._lag_state = np.zeros(2)
         self.applied_torque = np.zeros(2)

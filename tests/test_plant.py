@@ -10,7 +10,7 @@ import corridor_env  # noqa: F401
 from corridor_env import dynamics
 from corridor_env.env import CorridorTrackingEnv
 from corridor_env.params import RobotParams
-from corridor_env.plant import GRAVITY, V_EPS, PlantEffects
+from corridor_env.plant import GRAVITY, V_EPS, Plant, PlantEffects
 
 P = RobotParams()
 
@@ -200,3 +200,20 @@ def test_plant_effects_mapping_and_unknown_field():
     assert env.plant_effects.payload_mass == 50.0 and env.plant_effects.input_delay == 2
     with pytest.raises(ValueError, match="payload"):
         CorridorTrackingEnv("recovery_line", plant_effects={"payload": 50.0})
+
+
+@pytest.mark.parametrize("effect, value, dynamics", [
+    ("payload_mass", 100.0, True), ("payload_inertia", 5.0, True), ("rolling_resistance", (0.0, 0.02), True),
+    ("viscous_friction", 1.0, True), ("torque_bias_l", -2.0, True), ("torque_noise_std", 1.0, True),
+    ("actuator_lag", 0.05, True), ("input_delay", 1, True), ("integrator", "rk4", True),
+    ("substeps", 2, True),
+    ("noise_position", 0.01, False), ("noise_yaw_rate", (0.0, 0.01), False),
+])
+def test_settings_and_draws_share_one_nominal_test(effect, value, dynamics):
+    """``PlantEffects.is_nominal`` and ``Plant.active``/``noisy`` come from the same helpers."""
+    assert PlantEffects().is_nominal and PlantEffects(rolling_resistance=(0.0, 0.0)).is_nominal
+    effects = PlantEffects(**{effect: value})
+    assert not effects.is_nominal
+    plant = Plant(effects, P)
+    plant.reset(np.random.default_rng(1))  # ranges draw a non-zero value almost surely
+    assert plant.active is dynamics and plant.noisy is (not dynamics)
