@@ -205,7 +205,9 @@ class AisleClearance:
 
 
 def _outline(length: float, width: float, n_long: int, n_short: int) -> np.ndarray:
-    corners = [(0.5 * length * a, 0.5 * width * b) for a, b in CORNER_SIGNS]
+    """Body-frame outline: :func:`body_points` corners at the origin, then n_short / n_long points
+    on the short / long edges."""
+    corners = [(float(a), float(b)) for a, b in body_points(0.0, 0.0, 0.0, length, width, math.cos, math.sin)]
     pts = list(corners)
     for i in range(4):
         (a0, b0), (a1, b1) = corners[i], corners[(i + 1) % 4]

@@ -7,16 +7,17 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from corridor_env.footprint import body_points
+
 if TYPE_CHECKING:
     from corridor_env.env import CorridorTrackingEnv
 
 
 def body_corners(state: np.ndarray, length: float, width: float) -> np.ndarray:
-    """Corners (4, 2) of the rectangular body centred on the state's position, heading-aligned."""
-    x, y, th = float(state[0]), float(state[1]), float(state[2])
-    c, s = math.cos(th), math.sin(th)
-    local = np.array([[0.5, 0.5], [0.5, -0.5], [-0.5, -0.5], [-0.5, 0.5]]) * [length, width]
-    return np.array([x, y]) + local @ np.array([[c, s], [-s, c]])
+    """Corners (4, 2) of the body at ``state``: :func:`corridor_env.footprint.body_points`
+    (the one definition of the body), in its ``CORNER_SIGNS`` order."""
+    return np.array(body_points(float(state[0]), float(state[1]), float(state[2]), length, width,
+                                math.cos, math.sin), dtype=np.float64)
 
 
 def offset_curve(states: np.ndarray, heading: np.ndarray, offset: float) -> np.ndarray:

@@ -28,6 +28,10 @@ def test_corners_of_a_rotated_body():
     pts = body_points(1.0, 2.0, math.pi / 2, 1.2, 1.0, math.cos, math.sin)
     # heading +y: front-left corner is at (x - 0.5, y + 0.6)
     assert np.allclose(pts, [(0.5, 2.6), (1.5, 2.6), (1.5, 1.4), (0.5, 1.4)])
+    # the renderer draws the same body (one definition, corridor_env.footprint)
+    from corridor_env.render import body_corners
+
+    assert np.allclose(body_corners(np.array([1.0, 2.0, math.pi / 2, 0.0, 0.0]), 1.2, 1.0), pts)
 
 
 @pytest.mark.parametrize("e_lat, e_psi, expected", [
@@ -137,10 +141,18 @@ def test_runner_reports_body_metrics():
 
 
 def test_footprint_variant_keeps_the_body_in_where_improved_swings_a_corner_out():
-    """Recovery on the circle (start 0.10 m off, body touching the wall): the improved variant's
-    heading swing carries a corner through the wall while its centre stays off the wall; the
-    footprint variant, constraining the corners, keeps the body in (within the 1 mm smoothing)."""
+    """Recovery on the circle (start 0.10 m off = P.wall_clearance: the aligned body touches the
+    wall): the improved variant's heading swing carries a corner through the wall while its centre
+    stays off the wall; the footprint variant, constraining the corners, keeps the body in.
+
+    Every threshold is geometric: the centre within ``P.wall_clearance``; the body through a wall
+    (clearance < 0); at the deepest step, the same centre with the body aligned to the circle's
+    tangent is clear (exact circular-wall clearance >= 0), so the heading, not the centre, puts
+    the corner out. The footprint variant's corner rows are soft and smoothed by
+    ``FOOTPRINT_SMOOTHING`` (1 mm), which is the tolerance below zero allowed for it (the start
+    pose has clearance exactly 0)."""
     from controllers import NMPCPolicy
+    from controllers.nmpc import FOOTPRINT_SMOOTHING
     from controllers.nmpc_settings import settings_from_env
     from corridor_env.costs import SIMULATION
     from corridor_env.runner import run_episode
@@ -151,7 +163,13 @@ def test_footprint_variant_keeps_the_body_in_where_improved_swings_a_corner_out(
            for v in ("improved", "footprint")}
     imp, fp = res["improved"], res["footprint"]
     assert np.max(np.abs(imp.log.e_lat)) <= P.wall_clearance + 1e-9      # the centre never hits a wall
-    assert np.max(np.abs(imp.log.e_psi)) > 0.1                            # ... but the heading swings
-    assert imp.metrics["clearance_min"] < -0.03 and imp.metrics["body_collision_pct"] > 0
-    assert fp.metrics["clearance_min"] > -2e-3
+    assert imp.metrics["clearance_min"] < 0 and imp.metrics["body_collision_pct"] > 0  # the body does
+    path = env.path
+    k = int(np.argmin(imp.log.wall_clearance))
+    X = imp.log.state[k].copy()
+    assert circle_wall_clearance(X, (path.cx, path.cy), path.radius, P) == pytest.approx(
+        imp.metrics["clearance_min"])
+    X[2] = math.atan2(X[1] - path.cy, X[0] - path.cx) + math.copysign(math.pi / 2, path.angular_rate)
+    assert circle_wall_clearance(X, (path.cx, path.cy), path.radius, P) >= 0   # aligned: clear
+    assert fp.metrics["clearance_min"] >= -FOOTPRINT_SMOOTHING
     assert all(i["success"] for i in fp.log.policy_info)
