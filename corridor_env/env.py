@@ -18,7 +18,7 @@ from corridor_env.geometry import (
     tracking_errors_scalar,
     wrap_angle_scalar,
 )
-from corridor_env.params import ROBOT_PARAM_NAMES, RobotParams
+from corridor_env.params import LENGTH_TOL, ROBOT_PARAM_NAMES, RobotParams
 from corridor_env.paths import ReferencePath, path_parameter_names
 from corridor_env.plant import PLANT_EFFECT_NAMES, Plant, PlantEffects
 from corridor_env.scenarios import Scenario, get_scenario
@@ -124,7 +124,9 @@ class CorridorTrackingEnv(gym.Env):
     disturbances, before friction; equal to ``torque`` on the nominal plant), ``wall_clearance``
     (smallest distance from the ``robot_length`` x ``robot_width`` body to either aisle wall at
     ``±W_aisle/2`` from the path, negative when through one; see :mod:`corridor_env.footprint`)
-    and ``body_collision`` (``wall_clearance < 0``).
+    and ``body_collision`` (``wall_clearance < 0``). ``collision`` is ``|e_lat| > W_aisle/2 - W_robot/2``.
+    The three boolean checks (and ``cost``) allow ``LENGTH_TOL`` = 1e-9 m of round-off, so a centre
+    exactly on a boundary (the paper's 0.10 m recovery start) counts as on it, not past it.
 
     ## Plant effects (mismatch; off by default)
 
@@ -425,17 +427,17 @@ class CorridorTrackingEnv(gym.Env):
             "e_lat": e_lat,
             "e_lon": e_lon,
             "e_psi": e_psi,
-            "violation": over > 0.0,
-            "cost": 1.0 if over > 0.0 else 0.0,
+            "violation": over > LENGTH_TOL,
+            "cost": 1.0 if over > LENGTH_TOL else 0.0,
             "slack": over if over > 0.0 else 0.0,
-            "collision": abs(e_lat) > self._wall_clearance,
+            "collision": abs(e_lat) > self._wall_clearance + LENGTH_TOL,
             "state": self._X.copy(),
             "reference": self._ref_states[self._k].copy(),
             "torque": self._torque.copy(),
             "stage_cost": float(stage_cost),
             "applied_torque": (self.plant.applied_torque if self.plant.active else self._torque).copy(),
             "wall_clearance": clearance,
-            "body_collision": clearance < 0.0,
+            "body_collision": clearance < -LENGTH_TOL,
         }
 
     def _obs(self, info: dict[str, Any]) -> np.ndarray:

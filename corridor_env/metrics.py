@@ -1,6 +1,8 @@
 """Episode metrics of SPEC §6, computed in one place.
 
-Over the episode's N_s samples (the initial state included):
+Over the episode's N_s samples (the initial state included). Boundaries are inclusive up to
+``corridor_env.params.LENGTH_TOL`` (1e-9 m), as in the env's ``info``, so round-off on a start that
+sits exactly on a boundary does not count as a violation or collision.
 
 * ``latP95`` / ``latMax``: 95th percentile (numpy's default linear interpolation) / max of |e_lat|, m;
 * ``lonP95`` / ``lonMax``: the same for |e_lon|, m;
@@ -29,6 +31,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+
+from corridor_env.params import LENGTH_TOL
 
 METRIC_KEYS: tuple[str, ...] = (
     "latP95", "latMax", "lonP95", "lonMax", "psiP95", "psiMax", "viol_pct", "t_ms", "recovery_s",
@@ -59,7 +63,7 @@ def recovery_time(e_lat: Sequence[float] | np.ndarray, d_safe: float, dt: float)
     SPEC §6 only says "how long until |e_lat| is back within d_safe"; this reads it as the first
     re-entry (a later exit does not change it). Rounded to 1e-12 s (no ``0.7000000000000001``).
     """
-    inside = np.flatnonzero(_abs_array("e_lat", e_lat) <= d_safe)
+    inside = np.flatnonzero(_abs_array("e_lat", e_lat) <= d_safe + LENGTH_TOL)
     return round(float(inside[0]) * dt, 12) if inside.size else None
 
 
@@ -104,7 +108,7 @@ def compute_metrics(
         "lonMax": float(lon.max()),
         "psiP95": float(np.percentile(psi, 95)),
         "psiMax": float(psi.max()),
-        "viol_pct": float(100.0 * np.count_nonzero(lat > d_safe) / lat.size),
+        "viol_pct": float(100.0 * np.count_nonzero(lat > d_safe + LENGTH_TOL) / lat.size),
         "t_ms": t_ms,
         "recovery_s": recovery_time(lat, d_safe, dt),
     }
@@ -114,10 +118,11 @@ def compute_metrics(
             raise ValueError(f"wall_clearance must be finite with one entry per sample ({lat.size}), "
                              f"got {clearance.size}")
         out["clearance_min"] = float(clearance.min())
-        out["body_collision_pct"] = float(100.0 * np.count_nonzero(clearance < 0.0) / clearance.size)
+        out["body_collision_pct"] = float(100.0 * np.count_nonzero(clearance < -LENGTH_TOL)
+                                          / clearance.size)
     if centre_clearance is not None:
         limit = _positive("centre_clearance", centre_clearance)
-        out["collision_pct"] = float(100.0 * np.count_nonzero(lat > limit) / lat.size)
+        out["collision_pct"] = float(100.0 * np.count_nonzero(lat > limit + LENGTH_TOL) / lat.size)
     return out
 
 

@@ -89,3 +89,9 @@ class RobotParams:
 
 
 ROBOT_PARAM_NAMES: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(RobotParams))
+
+#: Tolerance (m) of the corridor and wall checks (violation, collision, body collision, recovery):
+#: a centre exactly on a boundary is inside it. Without it, round-off flags the paper's recovery
+#: start, which sits exactly on the 0.10 m wall clearance, as a collision one step later
+#: (e_lat = 0.10000000000000002 after the first Euler step on the 45° line).
+LENGTH_TOL: float = 1e-9

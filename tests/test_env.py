@@ -473,3 +473,18 @@ def test_fast_observation_equals_the_straightforward_one(frame, scenario, path):
     for a in random_actions(60, seed=6, scale=1.5):
         np.testing.assert_array_equal(obs, _naive_obs(env))
         obs, _, _, _, _ = env.step(a)
+
+
+def test_boundary_round_off_is_not_a_collision():
+    """The recovery start sits exactly on the 0.10 m wall clearance; the first Euler step moves it along
+    the 45° line and round-off gives e_lat = 0.1 + 2e-17: on the boundary, not past it."""
+    env = gym.make("CorridorTracking-v0", scenario="recovery_line")
+    env.reset(seed=0)
+    base = env.unwrapped
+    tau_ref = base.reference_window(0, 1)[1][0] / base.params.torque_limit
+    _, _, _, _, info = env.step(tau_ref)
+    assert abs(info["e_lat"]) >= base.params.wall_clearance  # round-off puts it on or past the boundary
+    assert abs(info["e_lat"]) - base.params.wall_clearance < 1e-12
+    assert not info["collision"] and info["violation"] and info["cost"] == 1.0
+    env.reset(options={"initial_lateral_error": 0.1 + 1e-6})
+    assert env.step(tau_ref)[4]["collision"]  # a micrometre past the wall is a collision
