@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from corridor_env.params import is_real
+
 VARIANTS: tuple[str, ...] = ("standard", "hard", "soft_fixed", "soft_no_adaptive", "improved")
 SOFT_VARIANTS: tuple[str, ...] = ("soft_fixed", "soft_no_adaptive", "improved")
 
@@ -41,7 +43,7 @@ class SlackPenalty:
     def __post_init__(self) -> None:
         for name in ("rho_base", "gamma", "lambda_lin"):
             value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            if not is_real(value) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be finite and non-negative, got {value!r}")
 
     def __call__(self, S: Any) -> Any:

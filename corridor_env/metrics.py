@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from corridor_env.params import LENGTH_TOL
+from corridor_env.params import LENGTH_TOL, is_real
 
 METRIC_KEYS: tuple[str, ...] = (
     "latP95", "latMax", "lonP95", "lonMax", "psiP95", "psiMax", "viol_pct", "t_ms", "recovery_s",
@@ -50,7 +50,7 @@ def _abs_array(name: str, values: Sequence[float] | np.ndarray) -> np.ndarray:
 
 
 def _positive(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+    if not is_real(value):
         raise ValueError(f"{name} must be a positive number, got {value!r}")
     if not math.isfinite(value) or value <= 0:
         raise ValueError(f"{name} must be positive and finite, got {value!r}")

@@ -10,6 +10,11 @@ from dataclasses import dataclass
 import numpy as np
 
 
+def is_real(value: object) -> bool:
+    """A real number (Python or numpy), not a bool: the one type check of every numeric input."""
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
 @dataclass(frozen=True)
 class RobotParams:
     """Physical parameters of the container-transfer robot and its aisle.
@@ -46,7 +51,7 @@ class RobotParams:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+            if not is_real(value):
                 raise ValueError(f"{f.name} must be a real number, got {value!r}")
             if not math.isfinite(value):
                 raise ValueError(f"{f.name} must be finite, got {value!r}")

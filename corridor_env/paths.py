@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
 
 from corridor_env.dynamics import inverse_dynamics
-from corridor_env.params import RobotParams
+from corridor_env.params import RobotParams, is_real
 
 
 class ReferencePath(ABC):
@@ -56,8 +55,7 @@ class ReferencePath(ABC):
 def _check_finite(obj: object, *names: str) -> None:
     for name in names:
         value = getattr(obj, name)
-        if (isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real)
-                or not math.isfinite(value)):
+        if not is_real(value) or not math.isfinite(value):
             raise ValueError(f"{name} must be a finite number, got {value!r}")
 
 

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from corridor_env import dynamics
-from corridor_env.params import RobotParams
+from corridor_env.params import RobotParams, is_real
 
 GRAVITY = 9.81
 V_EPS = 0.01
@@ -167,7 +167,7 @@ def _zero(value: Any) -> bool:
 
 def _check(name: str, value: Any, integer: bool, signed: bool) -> Any:
     def one(v: Any) -> float | int:
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+        if not is_real(v):
             raise ValueError(f"{name} must be a number or a (low, high) pair, got {value!r}")
         if integer:
             if float(v) != int(v):

@@ -188,3 +188,13 @@ def test_bad_reset_has_no_side_effects():
     with pytest.raises(ValueError):
         env.reset(seed=4, options={"bogus": 1})
     np.testing.assert_array_equal(env.state, X)
+
+
+@pytest.mark.parametrize("field", ["rho_base", "gamma", "lambda_lin"])
+@pytest.mark.parametrize("bad", [True, "1", float("nan"), -1.0])
+def test_slack_penalty_rejects_bools_strings_nan_and_negatives(field, bad):
+    from corridor_env.costs import SlackPenalty
+
+    with pytest.raises(ValueError, match=field):
+        SlackPenalty(**{field: bad})
+    assert SlackPenalty(**{field: np.int64(3)})(1.0) >= 0.0  # numpy scalars are numbers
