@@ -48,7 +48,7 @@ import numpy as np
 from controllers._api import as_batch, finish
 from corridor_env.dynamics import inverse_dynamics
 from corridor_env.env import GLOBAL_HEADER, PREVIEW_COLUMNS
-from corridor_env.params import RobotParams
+from corridor_env.params import RobotParams, is_integer, is_real
 
 #: Kanayama et al. (1990) gains: K_x [1/s], K_y [1/m²], K_θ [1/m].
 KANAYAMA_GAINS = {"k_x": 10.0, "k_y": 64.0, "k_theta": 16.0}
@@ -57,11 +57,6 @@ _MIN_SPEED = 0.05
 #: Keyword overrides accepted by :meth:`KanayamaPolicy.from_env`.
 OVERRIDES = ("k_x", "k_y", "k_theta", "gains", "inner_time_constant")
 
-
-def _is_real(value: Any) -> bool:
-    """True for int/float (numpy scalars included), False for bool and anything else."""
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
-        value, (bool, np.bool_))
 
 _H = len(GLOBAL_HEADER)
 _C = len(PREVIEW_COLUMNS)
@@ -76,12 +71,11 @@ class KanayamaPolicy:
         if gains not in GAIN_RULES:
             raise ValueError(f"gains must be one of {GAIN_RULES}, got {gains!r}")
         for name, value in (("k_x", k_x), ("k_y", k_y), ("k_theta", k_theta)):
-            if not _is_real(value) or not math.isfinite(value) or value < 0.0:
+            if not is_real(value) or not math.isfinite(value) or value < 0.0:
                 raise ValueError(f"{name} must be a finite non-negative number, got {value!r}")
-        if (not isinstance(horizon, (int, np.integer)) or isinstance(horizon, (bool, np.bool_))
-                or horizon < 1):
+        if not is_integer(horizon) or horizon < 1:
             raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
-        if inner_time_constant is not None and (not _is_real(inner_time_constant)
+        if inner_time_constant is not None and (not is_real(inner_time_constant)
                                                 or not math.isfinite(inner_time_constant)
                                                 or inner_time_constant <= 0.0):
             raise ValueError(f"inner_time_constant must be a positive finite number, "

@@ -9,7 +9,7 @@ from typing import Any
 from controllers.solvers import SolverOptions
 from corridor_env.costs import SOFT_VARIANTS, VARIANTS, CostWeights, SlackPenalty
 from corridor_env.geometry import HEADING_REFERENCES
-from corridor_env.params import RobotParams
+from corridor_env.params import RobotParams, is_integer
 
 SHOOTING = ("single", "multiple")
 #: Keyword overrides accepted by :func:`settings_from_env` / ``NMPCPolicy.from_env``.
@@ -63,8 +63,7 @@ class NMPCSettings:
         if (self.penalty is None) == (self.variant in _SOFT):
             raise ValueError(f"penalty must be given exactly for the soft variants {_SOFT}; "
                              f"variant {self.variant!r} got penalty={self.penalty!r}")
-        if (not isinstance(self.horizon, int) or isinstance(self.horizon, bool)
-                or self.horizon < 2):
+        if not is_integer(self.horizon) or self.horizon < 2:
             raise ValueError(f"horizon must be an integer >= 2, got {self.horizon!r}")
         if self.shooting not in SHOOTING:
             raise ValueError(f"shooting must be one of {SHOOTING}, got {self.shooting!r}")
@@ -109,8 +108,7 @@ def settings_from_env(env: Any, variant: str = "improved", solver: str = "sqp",
     weights = CostWeights(Q=overrides.get("Q", w.Q), R=overrides.get("R", w.R),
                           Q_T=overrides.get("Q_T", w.Q_T))
     horizon = overrides.get("horizon", base.horizon)
-    if (isinstance(horizon, int) and not isinstance(horizon, bool)
-            and not 2 <= horizon <= base.horizon):
+    if is_integer(horizon) and not 2 <= horizon <= base.horizon:
         raise ValueError(f"horizon must be between 2 and the env's preview horizon {base.horizon}, "
                          f"got {horizon!r}")
     solver_kw = {k: overrides[k] for k in ("max_iter", "tol", "qpsol", "jit") if k in overrides}

@@ -6,6 +6,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from corridor_env.params import is_integer, is_real
+
 #: ``sqp``: CasADi ``sqpmethod`` (exact Hessian) with a bundled active-set QP solver (default:
 #: fastest here and reaches the IPOPT optimum, see ``scripts/bench_solvers.py``). ``ipopt``: the
 #: paper's solver (MUMPS, 500 iterations, tolerance 1e-6).
@@ -37,11 +39,9 @@ class SolverOptions:
             raise ValueError(f"solver must be one of {SOLVERS}, got {self.name!r}")
         if self.max_iter is None:
             object.__setattr__(self, "max_iter", 500 if self.name == "ipopt" else 50)
-        if (not isinstance(self.max_iter, int) or isinstance(self.max_iter, bool)
-                or self.max_iter < 1):
+        if not is_integer(self.max_iter) or self.max_iter < 1:
             raise ValueError(f"max_iter must be a positive integer, got {self.max_iter!r}")
-        if (not isinstance(self.tol, (int, float)) or isinstance(self.tol, bool)
-                or not math.isfinite(self.tol) or self.tol <= 0):
+        if not is_real(self.tol) or not math.isfinite(self.tol) or self.tol <= 0:
             raise ValueError(f"tol must be positive and finite, got {self.tol!r}")
         if not isinstance(self.jit, bool):
             raise ValueError(f"jit must be True or False, got {self.jit!r}")

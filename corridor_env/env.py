@@ -18,7 +18,7 @@ from corridor_env.geometry import (
     tracking_errors_scalar,
     wrap_angle_scalar,
 )
-from corridor_env.params import LENGTH_TOL, ROBOT_PARAM_NAMES, RobotParams
+from corridor_env.params import LENGTH_TOL, ROBOT_PARAM_NAMES, RobotParams, is_integer
 from corridor_env.paths import ReferencePath, path_parameter_names
 from corridor_env.plant import PLANT_EFFECT_NAMES, Plant, PlantEffects
 from corridor_env.scenarios import Scenario, get_scenario
@@ -185,7 +185,7 @@ class CorridorTrackingEnv(gym.Env):
         **overrides: Any,
     ) -> None:
         base: Scenario = get_scenario(scenario)
-        if not isinstance(horizon, (int, np.integer)) or isinstance(horizon, bool) or horizon < 1:
+        if not is_integer(horizon) or horizon < 1:
             raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
         if obs_frame not in OBS_FRAMES:
             raise ValueError(f"obs_frame must be one of {OBS_FRAMES}, got {obs_frame!r}")
@@ -231,8 +231,7 @@ class CorridorTrackingEnv(gym.Env):
         self.reward_scale: float = float(reward_scale)
         self.terminate_on_collision: bool = bool(terminate_on_collision)
         n_samples = scen_kw.get("n_samples", base.n_samples)
-        if (isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer))
-                or n_samples < 2):
+        if not is_integer(n_samples) or n_samples < 2:
             raise ValueError(f"n_samples must be an integer of at least 2, got {n_samples!r}")
         self.n_samples: int = int(n_samples)
         self.initial_lateral_error: float = _finite("initial_lateral_error",

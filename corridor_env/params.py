@@ -15,6 +15,11 @@ def is_real(value: object) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
 
+def is_integer(value: object) -> bool:
+    """An integer (Python or numpy), not a bool: the one type check of every count input."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+
+
 @dataclass(frozen=True)
 class RobotParams:
     """Physical parameters of the container-transfer robot and its aisle.

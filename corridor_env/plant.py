@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from corridor_env import dynamics
-from corridor_env.params import RobotParams, is_real
+from corridor_env.params import RobotParams, is_integer, is_real
 
 GRAVITY = 9.81
 V_EPS = 0.01
@@ -88,8 +88,7 @@ class PlantEffects:
                                                   signed=name in _SIGNED))
         if self.integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
-        if (isinstance(self.substeps, bool) or not isinstance(self.substeps, (int, np.integer))
-                or self.substeps < 1):
+        if not is_integer(self.substeps) or self.substeps < 1:
             raise ValueError(f"substeps must be a positive integer, got {self.substeps!r}")
         object.__setattr__(self, "substeps", int(self.substeps))
 
