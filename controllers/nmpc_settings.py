@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from controllers.solvers import SolverOptions
-from corridor_env.costs import SOFT_VARIANTS, VARIANTS, CostWeights, SlackPenalty
+from corridor_env.costs import EXTRA_VARIANTS, NMPC_VARIANTS, SOFT_VARIANTS, CostWeights, SlackPenalty
 from corridor_env.geometry import HEADING_REFERENCES
 from corridor_env.params import RobotParams, is_integer
 
@@ -16,10 +16,7 @@ SHOOTING = ("single", "multiple")
 OVERRIDES = ("horizon", "Q", "R", "Q_T", "rho_base", "gamma", "lambda_lin", "shooting",
              "max_iter", "tol", "qpsol", "jit")
 _PENALTY_FIELDS = ("rho_base", "gamma", "lambda_lin")
-#: Variants beyond the paper (issue 5): ``footprint`` softens the four body corners against the
-#: aisle walls (``W_aisle/2 - d_margin``) with the ``improved`` penalty, instead of the centre line.
-EXTRA_VARIANTS: tuple[str, ...] = ("footprint",)
-ALL_VARIANTS: tuple[str, ...] = VARIANTS + EXTRA_VARIANTS
+ALL_VARIANTS: tuple[str, ...] = NMPC_VARIANTS  # kept as an alias of corridor_env.costs.NMPC_VARIANTS
 _SOFT = SOFT_VARIANTS + EXTRA_VARIANTS
 
 

@@ -18,6 +18,12 @@ from corridor_env.params import is_real
 
 VARIANTS: tuple[str, ...] = ("standard", "hard", "soft_fixed", "soft_no_adaptive", "improved")
 SOFT_VARIANTS: tuple[str, ...] = ("soft_fixed", "soft_no_adaptive", "improved")
+#: Variants beyond the paper: ``footprint`` softens the body corners against the aisle walls
+#: (``W_aisle/2 - d_margin``) with the ``improved`` penalty, instead of the centre line.
+EXTRA_VARIANTS: tuple[str, ...] = ("footprint",)
+#: Every NMPC variant of the project, the paper's five first: the one list the controllers, the
+#: registry, the evaluation and the sweeps use.
+NMPC_VARIANTS: tuple[str, ...] = VARIANTS + EXTRA_VARIANTS
 
 
 def _vector(name: str, values: Sequence[float], n: int) -> tuple[float, ...]:

@@ -1,0 +1,1 @@
+"""Package data: the shipped RL models (one directory each) and their hyperparameter files."""
