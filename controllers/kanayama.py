@@ -45,9 +45,9 @@ from typing import Any
 
 import numpy as np
 
-from controllers._api import as_batch, finish
+from controllers._api import PolicyInfo, as_batch, finish, policy_info
 from corridor_env.dynamics import inverse_dynamics
-from corridor_env.env import GLOBAL_HEADER, PREVIEW_COLUMNS
+from corridor_env.observation import decode_global, obs_size
 from corridor_env.params import RobotParams, is_integer, is_real
 
 #: Kanayama et al. (1990) gains: K_x [1/s], K_y [1/m²], K_θ [1/m].
@@ -56,10 +56,6 @@ GAIN_RULES = ("kanayama1990", "torque_limited")
 _MIN_SPEED = 0.05
 #: Keyword overrides accepted by :meth:`KanayamaPolicy.from_env`.
 OVERRIDES = ("k_x", "k_y", "k_theta", "gains", "inner_time_constant")
-
-
-_H = len(GLOBAL_HEADER)
-_C = len(PREVIEW_COLUMNS)
 
 
 class KanayamaPolicy:
@@ -88,8 +84,9 @@ class KanayamaPolicy:
         self.yaw_accel_max = 2.0 * params.half_track * params.torque_limit / (params.inertia
                                                                                * params.wheel_radius)
         self.inner_time_constant = t_i
-        self.obs_dim = _H + (self.horizon + 1) * _C
-        self.last_info: dict[str, Any] | list[dict[str, Any]] = {}
+        self.obs_dim = obs_size("global", self.horizon)
+        self._n_used = obs_size("global", 1)  # header and preview rows 0, 1: what the law reads
+        self.last_info: PolicyInfo | list[PolicyInfo] | dict[str, Any] = {}
 
     @classmethod
     def from_env(cls, env: Any, **overrides: Any) -> KanayamaPolicy:
@@ -106,9 +103,11 @@ class KanayamaPolicy:
             raise ValueError(f"unknown override(s) {unknown}; valid overrides: {list(OVERRIDES)}")
         return cls(base.params, base.horizon, **overrides)
 
-    def reset(self) -> None:
-        """Stateless controller: nothing to reset."""
-        self.last_info = {}
+    def reset(self, index: int | None = None) -> None:
+        """Stateless controller: nothing to forget (the controllers' common ``reset``); clears
+        ``last_info`` when ``index`` is None."""
+        if index is None:
+            self.last_info = {}
 
     def lateral_gains(self, v_r: float) -> tuple[float, float]:
         """(K_y, K_θ) at reference speed ``v_r`` under the gain rule."""
@@ -120,8 +119,8 @@ class KanayamaPolicy:
 
     def commands(self, obs: np.ndarray) -> tuple[float, float]:
         """Kanayama velocity commands (v_c, ω_c) for one global-frame observation."""
-        theta = float(obs[0])
-        dx, dy, dth, v_r, w_r = (float(x) for x in obs[_H:_H + 5])
+        theta, _, _, rows = decode_global(obs, 1)
+        dx, dy, dth, v_r, w_r = (float(x) for x in rows[0, :5])
         c, s = math.cos(theta), math.sin(theta)
         x_e = c * dx + s * dy
         y_e = -s * dx + c * dy
@@ -131,9 +130,9 @@ class KanayamaPolicy:
         return v_c, w_c
 
     def _torque(self, obs: np.ndarray) -> tuple[np.ndarray, bool]:
-        v, w = float(obs[1]), float(obs[2])
+        _, v, w, rows = decode_global(obs, 2)
         v_c, w_c = self.commands(obs)
-        row0, row1 = obs[_H:_H + _C], obs[_H + _C:_H + 2 * _C]
+        row0, row1 = rows[0], rows[1]
         dt = self.params.dt
         v_dot_r = (float(row1[3]) - float(row0[3])) / dt
         w_dot_r = (float(row1[4]) - float(row0[4])) / dt
@@ -150,20 +149,20 @@ class KanayamaPolicy:
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         """Normalised wheel torques for one observation (dim,) or a batch (n, dim).
 
-        A non-finite observation gives zero torque with status ``invalid_observation``."""
+        ``last_info`` (:class:`controllers._api.PolicyInfo`): status ``saturated`` when the torque
+        limit scaled the demand, else ``ok``. A non-finite observation (header or preview rows 0
+        and 1) gives zero torque with status ``invalid_observation`` (``fallback_source="zero"``)."""
         batch, single = as_batch(observation, self.obs_dim)
         actions = np.zeros((len(batch), 2), dtype=np.float32)
         infos = []
         for i, o in enumerate(batch):
             t0 = time.perf_counter()
-            if np.all(np.isfinite(o[:_H + 2 * _C])):
+            if np.all(np.isfinite(o[:self._n_used])):
                 a, sat = self._torque(o)
-                status = "saturated" if sat else "ok"
+                status, source = ("saturated" if sat else "ok"), None
             else:  # documented fallback: zero torque, never NaN
-                a, sat, status = np.zeros(2), False, "invalid_observation"
+                a, status, source = np.zeros(2), "invalid_observation", "zero"
             actions[i] = np.clip(a, -1.0, 1.0)
-            infos.append({"status": status, "success": status != "invalid_observation",
-                          "solve_time_s": time.perf_counter() - t0, "iterations": 0, "slack_max": None,
-                          "fallback": status == "invalid_observation", "saturated": sat})
+            infos.append(policy_info(status, source is None, time.perf_counter() - t0, 0, source))
         action, self.last_info = finish(actions, infos, single)
         return action, state

@@ -1,8 +1,9 @@
-"""The paper's five NMPC variants (SPEC §4) as one stable-baselines3-style policy.
+"""The paper's five NMPC variants (docs/formulation.md §4) as one stable-baselines3-style policy.
 
-The NLP is built once per controller (CasADi SX, expanded) with the measured state and the
-reference window as its only parameters; every step solves it from the previous solution shifted
-one step along the time axis (primal and dual), the last step repeated.
+The NLP (:class:`controllers.nlp.NLPProblem`) is built once per controller (CasADi SX,
+expanded) with the measured state and the reference window as its only parameters; every step
+solves it from the previous solution shifted one step along the time axis (primal and dual), the
+last step repeated.
 
 Parameter vector ``P = [X_0 (5), rows i = 0..N_p of [x, y, theta, v, omega, tau_r, tau_l]_ref]``.
 From a global-frame observation (``obs_frame="global"``) the policy sets ``X_0 = [0, 0, theta, v,
@@ -51,213 +52,18 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
-from controllers._api import as_batch, finish
+from controllers._api import PolicyInfo, as_batch, finish, policy_info
+from controllers.nlp import FOOTPRINT_SMOOTHING, ROW, NLPProblem
 from controllers.nmpc_settings import NMPCSettings, settings_from_env
 from controllers.solvers import SolverOptions
-from corridor_env.costs import quadratic
-from corridor_env.dynamics import ACTION_DIM, STATE_DIM, euler_step, step
-from corridor_env.env import GLOBAL_HEADER, PREVIEW_COLUMNS
-from corridor_env.footprint import aisle_offset, body_points
-from corridor_env.geometry import chord_heading, lateral_error
+from corridor_env.dynamics import ACTION_DIM, STATE_DIM
+from corridor_env.observation import decode_global, obs_size
+
+__all__ = ["FOOTPRINT_SMOOTHING", "NLPProblem", "NMPCPolicy"]
 
 logger = logging.getLogger(__name__)
-
-ROW = len(PREVIEW_COLUMNS)  # one reference sample in P and in the observation: state, then torque
-HEADER = len(GLOBAL_HEADER)  # global observation header: theta, v, omega, e_lat, e_lon, e_psi
-if ROW != STATE_DIM + ACTION_DIM:  # P's reference rows are the observation's preview rows
-    raise RuntimeError(f"PREVIEW_COLUMNS ({ROW}) must be the state and the input "
-                      f"({STATE_DIM} + {ACTION_DIM})")
-FOOTPRINT_SMOOTHING = 1e-3  # m, smooth corner maximum of the ``footprint`` variant
-
-
-def _shift_index(blocks: list[tuple[int, int, int]], n: int) -> np.ndarray:
-    """Index array that shifts time-major blocks ``(offset, steps, dim)`` one step, last repeated."""
-    idx = np.arange(n)
-    for off, steps, dim in blocks:
-        for t in range(steps):
-            src = off + dim * min(t + 1, steps - 1)
-            idx[off + dim * t: off + dim * (t + 1)] = np.arange(src, src + dim)
-    return idx
-
-
-class NLPProblem:
-    """One NMPC optimal-control problem [2.2-2.15], built once from :class:`NMPCSettings`.
-
-    Decision vector ``w = [tau_0..tau_{N-1} (2 each), S_0..S_{N-1} (soft only),
-    X_1..X_N (5 each, multiple shooting only)]``, time-major; constraints
-    ``g = [model defects (multiple shooting), corridor rows]``.
-
-    ``fixed_rows=True`` (tests only) keeps the hard variant's rows i = 0 and 1, which the
-    measured state fixes, in the NLP (by default they are the pre-check, see the module doc).
-    """
-
-    def __init__(self, settings: NMPCSettings, fixed_rows: bool = False) -> None:
-        self.settings = s = settings
-        p = s.params
-        N = s.horizon
-        self.N = N
-        self.n_p = STATE_DIM + (N + 1) * ROW
-        P = ca.SX.sym("P", self.n_p)
-        X0 = [P[j] for j in range(STATE_DIM)]
-        ref = [[P[STATE_DIM + ROW * i + j] for j in range(ROW)] for i in range(N + 1)]
-        U = ca.SX.sym("tau", ACTION_DIM * N)
-        u = [[U[ACTION_DIM * i + j] for j in range(ACTION_DIM)] for i in range(N)]
-        parts = [U]
-        blocks = [(0, N, ACTION_DIM)]
-        lbw = [np.full(ACTION_DIM * N, -p.torque_limit)]
-        ubw = [np.full(ACTION_DIM * N, p.torque_limit)]
-        off = ACTION_DIM * N
-        S = None
-        if s.soft:
-            S = ca.SX.sym("S", N)
-            parts.append(S)
-            blocks.append((off, N, 1))
-            lbw.append(np.zeros(N))
-            ubw.append(np.full(N, np.inf))
-            off += N
-        self.state_offset = off if s.shooting == "multiple" else None
-
-        # Predicted states X_0 (measured) .. X_N from the discrete model [1.19].
-        g_dyn: list[Any] = []
-        X = [X0]
-        if s.shooting == "multiple":
-            Xs = ca.SX.sym("X", STATE_DIM * N)
-            parts.append(Xs)
-            blocks.append((off, N, STATE_DIM))
-            lbw.append(np.full(STATE_DIM * N, -np.inf))
-            ubw.append(np.full(STATE_DIM * N, np.inf))
-            for i in range(N):
-                Xi = [Xs[STATE_DIM * i + j] for j in range(STATE_DIM)]
-                nxt = euler_step(X[i], u[i], p, ca.cos, ca.sin)
-                g_dyn += [Xi[j] - nxt[j] for j in range(STATE_DIM)]
-                X.append(Xi)
-        else:
-            for i in range(N):
-                X.append(euler_step(X[i], u[i], p, ca.cos, ca.sin))
-
-        # Cost [2.3] in the global frame, component by component, plus the slack penalty.
-        W = s.weights
-        J: Any = 0
-        for i in range(N):
-            J += quadratic([X[i][j] - ref[i][j] for j in range(STATE_DIM)], W.Q)
-            J += quadratic([u[i][j] - ref[i][STATE_DIM + j] for j in range(ACTION_DIM)], W.R)
-        J += quadratic([X[N][j] - ref[N][j] for j in range(STATE_DIM)], W.Q_T)
-        if S is not None:
-            for i in range(N):
-                J += s.penalty(S[i])
-
-        # Lateral errors e_lat,i, i = 0..N-1 [2.7], against the chord i -> i+1 [2.6].
-        headings = [chord_heading(ref[i + 1][0] - ref[i][0], ref[i + 1][1] - ref[i][1], ca.atan2)
-                    if s.corridor_heading == "chord" else ref[i][2] for i in range(N)]
-
-        def lat(i: int, Xi: list[Any]) -> Any:
-            return lateral_error(Xi[0] - ref[i][0], Xi[1] - ref[i][1], headings[i], ca.cos, ca.sin)
-
-        e_lat = [lat(i, X[i]) for i in range(N)]
-        # e_lat,0 and e_lat,1 of the model's own prediction X_1 = f(X_0, tau_0) (single-shooting
-        # form, also for multiple shooting): fixed by the measured state, checked symbolically.
-        fixed = ca.vertcat(lat(0, X0), lat(1, euler_step(X0, u[0], p, ca.cos, ca.sin)))
-        if ca.depends_on(fixed, U):
-            raise RuntimeError("e_lat,0 and e_lat,1 must not depend on the inputs")
-        self.fixed_lateral = ca.Function("e_lat_fixed", [P], [fixed])
-        d = p.d_safe
-        g_cor: list[Any] = []
-        lbg_cor: list[float] = []
-        ubg_cor: list[float] = []
-        cor_block = None
-        n_dyn = len(g_dyn)
-        if s.variant == "hard":
-            # Rows i = 0, 1 are fixed by the measured state (no input moves x, y before i = 2):
-            # checked before solving (see module doc) and left out of the NLP, where they would be
-            # constant rows (zero Jacobian) in single shooting.
-            first = 0 if fixed_rows else 2
-            g_cor = e_lat[first:]
-            lbg_cor, ubg_cor = [-d] * (N - first), [d] * (N - first)
-            cor_block = (n_dyn, N - first, 1)
-        elif s.variant == "footprint":
-            # Beyond the paper: the body corners' offsets from the centreline (osculating-circle
-            # walls at reference i, corridor_env.footprint.aisle_offset) within W_aisle/2 - d_margin
-            # + S_i, one slack per step, the improved penalty. For |e_psi| < 90 deg only the two left
-            # corners can reach the left wall (and the right ones the right wall); their maximum is
-            # taken smoothly, max(a, b) <= (a + b)/2 + sqrt(((a - b)/2)^2 + eps^2) <= max + eps, so
-            # there are two smooth rows per step, as for the centre line (eight corner rows made
-            # degenerate QPs for sqpmethod/qrqp). eps = 1 mm makes the rows conservative by <= 1 mm.
-            bound = 0.5 * p.aisle_width - p.safety_margin
-            eps2 = FOOTPRINT_SMOOTHING ** 2
-            for i in range(N):
-                v_r, w_r = ref[i][3], ref[i][4]
-                kappa = w_r * v_r / (v_r * v_r + 1e-9)  # omega_ref / v_ref, safe at v_ref = 0
-                off = [aisle_offset(cx - ref[i][0], cy - ref[i][1], headings[i], kappa,
-                                    ca.cos, ca.sin, ca.sqrt)
-                       for cx, cy in body_points(X[i][0], X[i][1], X[i][2], p.robot_length,
-                                                 p.robot_width, ca.cos, ca.sin)]
-                left = (off[0], off[3])                # front-left, rear-left (CORNER_SIGNS order)
-                right = (-off[1], -off[2])             # front-right, rear-right, towards the right
-                for a, b in (left, right):
-                    g_cor.append(0.5 * (a + b) + ca.sqrt(0.25 * (a - b) ** 2 + eps2) - S[i])
-            lbg_cor, ubg_cor = [-np.inf] * (2 * N), [bound] * (2 * N)
-            cor_block = (n_dyn, N, 2)
-        elif s.soft:
-            for i in range(N):  # |e_lat,i| <= d_safe + S_i [2.10]
-                g_cor += [e_lat[i] - S[i], -e_lat[i] - S[i]]
-            lbg_cor, ubg_cor = [-np.inf] * (2 * N), [d] * (2 * N)
-            cor_block = (n_dyn, N, 2)
-        g = ca.vertcat(*g_dyn, *g_cor)
-        w = ca.vertcat(*parts)
-        self.n_w = int(w.numel())
-        self.n_g = int(g.numel())
-        self.lbw = np.concatenate(lbw)
-        self.ubw = np.concatenate(ubw)
-        self.lbg = np.concatenate([np.zeros(n_dyn), np.asarray(lbg_cor, dtype=float)])
-        self.ubg = np.concatenate([np.zeros(n_dyn), np.asarray(ubg_cor, dtype=float)])
-        self.shift_w = _shift_index(blocks, self.n_w)
-        g_blocks = ([(0, N, STATE_DIM)] if n_dyn else []) + ([cor_block] if cor_block else [])
-        self.shift_g = _shift_index(g_blocks, self.n_g)
-        self.solver = ca.nlpsol(f"nmpc_{s.variant}", s.solver.plugin,
-                                {"x": w, "p": P, "f": J, "g": g}, s.solver.casadi_options(s.shooting))
-        self.lateral = ca.Function("e_lat", [w, P], [ca.vertcat(*e_lat)])
-        self.cost = ca.Function("J", [w, P], [J])
-        self.constraints = ca.Function("g", [w, P], [g])
-        # One call per step: solve, then max |e_lat,i| of the solution, all outputs in one vector
-        # (bounds are constants of the wrapper) -- keeps DM conversions out of the Python loop.
-        x0 = ca.MX.sym("x0", self.n_w)
-        Pm = ca.MX.sym("P", self.n_p)
-        lam_x0 = ca.MX.sym("lam_x0", self.n_w)
-        lam_g0 = ca.MX.sym("lam_g0", self.n_g)
-        sol = self.solver(x0=x0, p=Pm, lbx=self.lbw, ubx=self.ubw, lbg=self.lbg, ubg=self.ubg,
-                          lam_x0=lam_x0, lam_g0=lam_g0)
-        e_max = ca.mmax(ca.fabs(self.lateral(sol["x"], Pm)))
-        self.step = ca.Function("nmpc_step", [x0, Pm, lam_x0, lam_g0],
-                                [ca.vertcat(sol["x"], sol["lam_x"], sol["lam_g"], e_max)])
-
-    def initial_guess(self, P: np.ndarray) -> np.ndarray:
-        """Cold start: the clipped feed-forward torques, their state rollout, feasible slacks."""
-        N, p = self.N, self.settings.params
-        rows = P[STATE_DIM:].reshape(N + 1, ROW)
-        tau = np.clip(rows[:N, STATE_DIM:], -p.torque_limit, p.torque_limit)
-        w = np.zeros(self.n_w)
-        w[:ACTION_DIM * N] = tau.ravel()
-        if self.state_offset is not None:
-            X = P[:STATE_DIM].copy()
-            for i in range(N):
-                X = step(X, tau[i], p)
-                o = self.state_offset + STATE_DIM * i
-                w[o:o + STATE_DIM] = X
-        if self.settings.soft:
-            # slacks that make the guess feasible: S_i = max(0, |e_lat,i| - d_safe)
-            e = self.lateral(w, P).full().ravel()
-            w[ACTION_DIM * N:ACTION_DIM * N + N] = np.maximum(np.abs(e) - p.d_safe, 0.0)
-        return w
-
-    def fixed_lateral_errors(self, P: np.ndarray) -> tuple[float, float]:
-        """e_lat,0 and e_lat,1 of the NLP's own model and rows (:attr:`fixed_lateral`). Both are
-        fixed by the measured state: X_0 is measured and the Euler step moves x, y by the
-        measured v, theta only, so no input changes them (asserted symbolically at build)."""
-        e = self.fixed_lateral(P).full().ravel()
-        return float(e[0]), float(e[1])
 
 
 @dataclass
@@ -280,11 +86,11 @@ class _Result:
     lam_g: np.ndarray | None
     solve_time_s: float
     iterations: int
-    slack_max: float = math.nan
+    slack_max: float | None = None
 
 
 class NMPCPolicy:
-    """NMPC controller with stable-baselines3's ``predict`` API (SPEC §4).
+    """NMPC controller with stable-baselines3's ``predict`` API (docs/formulation.md §4).
 
     :meth:`predicted_inputs` / :meth:`last_solution` describe the plan whose first input was
     applied at the last step: the main solve, the hard variant's soft fallback (layout of that
@@ -296,8 +102,10 @@ class NMPCPolicy:
     ``predict`` (a list for a batch) holds ``status`` (the solver's word, or
     ``infeasible_initial_state`` / ``infeasible_first_prediction`` for the hard variant),
     ``success``, ``solve_time_s`` (wall time of the solver calls), ``iterations``, ``slack_max``
-    (largest predicted ``max(0, |e_lat,i| - d_safe)`` of the applied plan, m), ``fallback`` and
-    ``fallback_source`` (None, ``ipopt``, ``soft``, ``previous_plan``, ``feedforward``, ``zero``).
+    (largest predicted ``max(0, |e_lat,i| - d_safe)`` of the applied plan of a soft problem, m;
+    None for ``standard`` and ``hard`` plans and when no plan was applied), ``fallback`` and
+    ``fallback_source`` (None, ``ipopt``, ``soft``, ``previous_plan``, ``feedforward``, ``zero``);
+    the schema is :class:`controllers._api.PolicyInfo`.
     """
 
     def __init__(self, settings: NMPCSettings, obs_horizon: int | None = None) -> None:
@@ -306,15 +114,14 @@ class NMPCPolicy:
         if self.obs_horizon < settings.horizon:
             raise ValueError(f"obs_horizon ({self.obs_horizon}) must be >= the NMPC horizon "
                              f"({settings.horizon})")
-        self.obs_dim = HEADER + (self.obs_horizon + 1) * ROW
+        self.obs_dim = obs_size("global", self.obs_horizon)
         self.problem = NLPProblem(settings)
         self._extra: dict[str, NLPProblem] = {}  # lazily built: "ipopt" retry, "soft" fallback
         self._memory: dict[int, dict[str, _Warm]] = {}
         self._solutions: dict[int, np.ndarray] = {}
         self._P = np.zeros(self.problem.n_p)
-        self._n_ref = (settings.horizon + 1) * ROW
         self._limit = settings.params.torque_limit
-        self.last_info: dict[str, Any] | list[dict[str, Any]] = {}
+        self.last_info: PolicyInfo | list[PolicyInfo] | dict[str, Any] = {}
 
     @classmethod
     def from_env(cls, env: Any, variant: str = "improved", solver: str = "sqp",
@@ -368,7 +175,7 @@ class NMPCPolicy:
         return action, state
 
     def solve_global(self, state: np.ndarray, ref_states: np.ndarray, ref_torques: np.ndarray,
-                     index: int = 0) -> tuple[np.ndarray, dict[str, Any]]:
+                     index: int = 0) -> tuple[np.ndarray, PolicyInfo]:
         """Solve from a global state and a global reference window (rows 0..N_p, e.g.
         ``env.unwrapped.reference_window()``); returns the torque to apply (N·m) and the info
         dict. Uses and updates the warm start of ``index`` like ``predict``."""
@@ -396,13 +203,16 @@ class NMPCPolicy:
         return None if w is None else w.copy()
 
     # ------------------------------------------------------------------ internals
-    def _act(self, obs: np.ndarray, index: int) -> tuple[np.ndarray, dict[str, Any]]:
+    def _act(self, obs: np.ndarray, index: int) -> tuple[np.ndarray, PolicyInfo]:
+        """Parameters from a global observation: X_0 = [0, 0, theta, v, omega], the preview rows
+        with theta added to their dtheta (see the module doc), then the solve."""
+        theta, v, omega, rows = decode_global(obs, self.settings.horizon + 1)
         P = self._P
         P[0] = 0.0
         P[1] = 0.0
-        P[2:STATE_DIM] = obs[0:3]
-        P[STATE_DIM:] = obs[HEADER:HEADER + self._n_ref]
-        P[STATE_DIM + 2::ROW] += obs[0]
+        P[2], P[3], P[4] = theta, v, omega
+        P[STATE_DIM:] = rows.ravel()
+        P[STATE_DIM + 2::ROW] += theta
         return self._solve_params(P, index)
 
     def _extra_problem(self, kind: str) -> NLPProblem:
@@ -452,12 +262,11 @@ class NMPCPolicy:
             return "infeasible_first_prediction"
         return None
 
-    def _solve_params(self, P: np.ndarray, index: int) -> tuple[np.ndarray, dict[str, Any]]:
+    def _solve_params(self, P: np.ndarray, index: int) -> tuple[np.ndarray, PolicyInfo]:
         if not math.isfinite(float(P.sum())):  # NaN or inf anywhere
             self._solutions.pop(index, None)
             logger.debug("NMPC env %d: invalid observation, fallback zero torque", index)
-            return np.zeros(ACTION_DIM), self._info("invalid_observation", False, 0.0, 0, math.nan,
-                                                     "zero")
+            return np.zeros(ACTION_DIM), policy_info("invalid_observation", False, 0.0, 0, "zero")
         mem = self._memory.setdefault(index, {})
         prob = self.problem
         pre = self._hard_status(P) if self.settings.variant == "hard" else None
@@ -471,8 +280,8 @@ class NMPCPolicy:
             res, guess, source = self._solve_robust(prob, "ipopt", P, mem, "main")
         if res.success:
             self._store(prob, res, P, mem, "main", index)
-            return res.w[:ACTION_DIM].copy(), self._info(res.status, True, res.solve_time_s,
-                                                         res.iterations, res.slack_max, source)
+            return res.w[:ACTION_DIM].copy(), policy_info(res.status, True, res.solve_time_s,
+                                                          res.iterations, source, res.slack_max)
         if guess is not None:
             self._keep_shifted(prob, guess, P, mem, "main")
         # ---- fallback chain (documented in the module docstring)
@@ -485,8 +294,8 @@ class NMPCPolicy:
             if fres.success:
                 self._store(fb, fres, P, mem, "fallback", index)
                 logger.debug("NMPC env %d: %s, fallback soft (%s)", index, res.status, fres.status)
-                return fres.w[:ACTION_DIM].copy(), self._info(res.status, False, elapsed, iters,
-                                                              fres.slack_max, "soft")
+                return fres.w[:ACTION_DIM].copy(), policy_info(res.status, False, elapsed, iters,
+                                                               "soft", fres.slack_max)
             self._keep_shifted(fb, fguess, P, mem, "fallback")
         if (guess is not None and warm is not None
                 and np.all(np.isfinite(guess[0][:ACTION_DIM]))):
@@ -497,7 +306,7 @@ class NMPCPolicy:
             self._solutions.pop(index, None)
         logger.debug("NMPC env %d: %s, fallback %s", index, res.status, source)
         tau = np.clip(np.nan_to_num(tau), -self._limit, self._limit)
-        return tau, self._info(res.status, False, elapsed, iters, math.nan, source)
+        return tau, policy_info(res.status, False, elapsed, iters, source)
 
     @staticmethod
     def _guess(prob: NLPProblem, P: np.ndarray, warm: _Warm | None
@@ -556,17 +365,5 @@ class NMPCPolicy:
             w = np.clip(w, prob.lbw, prob.ubw)
         return _Result(status, success, w, out[n_w:2 * n_w], out[2 * n_w:2 * n_w + n_g],
                        elapsed, int(stats.get("iter_count", 0)),
-                       max(0.0, float(out[-1]) - self.settings.params.d_safe))
-
-    @staticmethod
-    def _info(status: str, success: bool, solve_time_s: float, iterations: int,
-              slack_max: float, fallback_source: str | None) -> dict[str, Any]:
-        return {
-            "status": status,
-            "success": success,
-            "solve_time_s": float(solve_time_s),
-            "iterations": int(iterations),
-            "slack_max": float(slack_max),
-            "fallback": fallback_source is not None,
-            "fallback_source": fallback_source,
-        }
+                       max(0.0, float(out[-1]) - self.settings.params.d_safe)
+                       if prob.settings.soft else None)

@@ -1,4 +1,4 @@
-"""Frozen settings of the NMPC controllers (SPEC §4), built from an env and explicit overrides."""
+"""Frozen settings of the NMPC controllers (docs/formulation.md §4), built from an env and overrides."""
 
 from __future__ import annotations
 

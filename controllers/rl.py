@@ -17,7 +17,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from controllers._api import as_batch, finish
+from controllers._api import PolicyInfo, as_batch, finish, policy_info
 from corridor_env.dynamics import ACTION_DIM
 
 ALGOS = ("ppo", "sac")
@@ -52,7 +52,7 @@ class RLPolicy:
         self.env_kwargs = dict(env_kwargs)
         self.vecnormalize = vecnormalize
         self.obs_dim = int(np.prod(model.observation_space.shape))
-        self.last_info: dict[str, Any] | list[dict[str, Any]] = {}
+        self.last_info: PolicyInfo | list[PolicyInfo] | dict[str, Any] = {}
 
     # ------------------------------------------------------------------ persistence
     @classmethod
@@ -93,9 +93,11 @@ class RLPolicy:
         return gym.make("CorridorTracking-v0", scenario=scenario, **{**self.env_kwargs, **overrides})
 
     # ------------------------------------------------------------------ control
-    def reset(self) -> None:
-        """Stateless policy: nothing to reset (kept for API symmetry)."""
-        self.last_info = {}
+    def reset(self, index: int | None = None) -> None:
+        """Stateless policy: nothing to forget (the controllers' common ``reset``); clears
+        ``last_info`` when ``index`` is None."""
+        if index is None:
+            self.last_info = {}
 
     def _normalize(self, obs: np.ndarray) -> np.ndarray:
         if self.vecnormalize is None:
@@ -107,7 +109,7 @@ class RLPolicy:
         """Action(s) in the env's normalised units for one observation (dim,) or a batch (n, dim).
 
         Like the other controllers, a non-finite observation gives zero torque with status
-        ``invalid_observation`` (``success`` False, ``fallback`` True) instead of an exception;
+        ``invalid_observation`` (``success`` False, ``fallback_source="zero"``) instead of an exception;
         the finite rows of a batch go through the network as usual. A wrong shape raises
         ValueError."""
         t0 = time.perf_counter()
@@ -123,9 +125,7 @@ class RLPolicy:
                                      -1.0, 1.0)
         elapsed = time.perf_counter() - t0
         per = elapsed / n
-        infos = [{"status": "ok", "success": True, "solve_time_s": per, "iterations": 0,
-                  "slack_max": None, "fallback": False} if ok else
-                 {"status": "invalid_observation", "success": False, "solve_time_s": per,
-                  "iterations": 0, "slack_max": None, "fallback": True} for ok in finite]
+        infos = [policy_info("ok", True, per) if ok else
+                 policy_info("invalid_observation", False, per, 0, "zero") for ok in finite]
         action, self.last_info = finish(action, infos, single)
         return action, state

@@ -12,25 +12,20 @@ from gymnasium import spaces
 from corridor_env import dynamics
 from corridor_env.costs import ParameterSet, get_parameter_set, quadratic
 from corridor_env.footprint import AisleClearance
-from corridor_env.geometry import (
-    HEADING_REFERENCES,
-    chord_headings,
-    tracking_errors_scalar,
-    wrap_angle_scalar,
+from corridor_env.geometry import HEADING_REFERENCES, chord_headings, tracking_errors_scalar
+from corridor_env.observation import (  # noqa: F401  (the layout names, importable from here too)
+    GLOBAL_HEADER,
+    OBS_FRAMES,
+    PREVIEW_COLUMNS,
+    ROBOT_HEADER,
+    ObservationEncoder,
+    obs_size,
 )
 from corridor_env.params import LENGTH_TOL, ROBOT_PARAM_NAMES, RobotParams, is_integer
 from corridor_env.paths import ReferencePath, path_parameter_names
 from corridor_env.plant import PLANT_EFFECT_NAMES, Plant, PlantEffects
 from corridor_env.scenarios import Scenario, get_scenario
 
-#: Entries of the observation header, before the preview rows (``obs_frame="global"``).
-GLOBAL_HEADER = ("theta", "v", "omega", "e_lat", "e_lon", "e_psi")
-#: Entries of the observation header for ``obs_frame="robot"``.
-ROBOT_HEADER = ("cos_theta", "sin_theta", "v", "omega", "e_lat", "e_lon", "e_psi")
-#: Columns of one preview row (``obs_frame="global"``; ``"robot"`` rotates dx, dy into the body
-#: frame, wraps dtheta and divides the torques by the torque limit).
-PREVIEW_COLUMNS = ("dx_ref", "dy_ref", "dtheta_ref", "v_ref", "omega_ref", "tau_r_ref", "tau_l_ref")
-OBS_FRAMES = ("global", "robot")
 _RESET_OPTIONS = ("initial_lateral_error", "initial_heading_error")
 _SCENARIO_OVERRIDES = ("initial_lateral_error", "initial_heading_error", "n_samples")
 
@@ -39,7 +34,7 @@ class CorridorTrackingEnv(gym.Env):
     """Torque-level trajectory tracking of a differential-drive robot in a narrow aisle.
 
     The plant is the paper's forward-Euler model [1.19]; the robot must follow a reference
-    path (line or circle, SPEC §3) while its centre stays within ``±d_safe`` of the path
+    path (line or circle, docs/formulation.md §3) while its centre stays within ``±d_safe`` of the path
     (the virtual safety corridor, [2.5]: ``d_safe = W_aisle/2 - W_robot/2 - d_margin = 0.05 m``).
 
     ## Action Space
@@ -100,7 +95,7 @@ class CorridorTrackingEnv(gym.Env):
 
     The reference point at t = 0 shifted by ``initial_lateral_error`` along the left normal of the
     reference heading, heading ``theta_ref(0) + initial_heading_error``, ``v = v_ref(0)``,
-    ``omega = omega_ref(0)`` (SPEC §3). Initial errors come, in priority order, from
+    ``omega = omega_ref(0)`` (docs/formulation.md §3). Initial errors come, in priority order, from
     ``reset(options=...)``, from uniform draws of ``self.np_random`` when ``initial_error_range``
     is set, and from the scenario. ``theta_ref(0)`` here is the analytic tangent [3.3]; the errors
     in ``info`` use the chord heading [2.6], so on a circle the reset reports
@@ -257,9 +252,7 @@ class CorridorTrackingEnv(gym.Env):
         self._penalty = self.parameter_set.penalty("improved")
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        header = GLOBAL_HEADER if obs_frame == "global" else ROBOT_HEADER
-        self._header_len = len(header)
-        obs_dim = len(header) + (self.horizon + 1) * len(PREVIEW_COLUMNS)
+        obs_dim = obs_size(obs_frame, self.horizon)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float32)
 
         self._ref_states = np.zeros((0, 5))
@@ -269,13 +262,7 @@ class CorridorTrackingEnv(gym.Env):
         self._X = np.zeros(5)
         self._k = 0
         self._renderer: Any = None
-        # Observation work buffers (float64) and their views, created once: per step only
-        # in-place ufuncs run on them, then one cast to float32.
-        self._obs_full = np.empty(obs_dim)
-        self._obs_head = self._obs_full[:self._header_len]
-        self._obs_buf = self._obs_full[self._header_len:].reshape(self.horizon + 1, len(PREVIEW_COLUMNS))
-        self._obs_cols = (self._obs_buf[:, 0], self._obs_buf[:, 1], self._obs_buf[:, 2],
-                          np.empty(self.horizon + 1), np.empty(self.horizon + 1))
+        self._encoder = ObservationEncoder(obs_frame, self.horizon, self.params.torque_limit)
         self._d_safe = self.params.d_safe
         self._wall_clearance = self.params.wall_clearance
 
@@ -295,11 +282,6 @@ class CorridorTrackingEnv(gym.Env):
         # Plain-float copies for the per-step scalar arithmetic (same values, faster indexing).
         self._ref_list = self._ref_rows.tolist()
         self._ref_heading_list = heading.tolist()
-        # Preview rows as the observation shows them before the state is subtracted (robot
-        # frame: torques already divided by the torque limit).
-        self._obs_rows = self._ref_rows.copy()
-        if self.obs_frame == "robot":
-            self._obs_rows[:, 5:] /= self.params.torque_limit
 
     def reference_window(self, k: int | None = None, n: int | None = None
                          ) -> tuple[np.ndarray, np.ndarray]:
@@ -440,36 +422,16 @@ class CorridorTrackingEnv(gym.Env):
         }
 
     def _obs(self, info: dict[str, Any]) -> np.ndarray:
-        # Preallocated float64 buffers and in-place ufuncs: the same arithmetic as the
-        # straightforward row-wise version, without per-step temporaries (tests pin the layout).
+        """The observation of the current state (corridor_env.observation; measurement noise,
+        when on, acts on the observed state and errors only)."""
         x, y, th, v, w = self._X.tolist()
-        e_lat, e_lon, e_psi = info["e_lat"], info["e_lon"], info["e_psi"]
+        errors = (info["e_lat"], info["e_lon"], info["e_psi"])
         if self.plant.noisy:  # measurement noise: the observation sees a noisy state
             x, y, th, v, w = self.plant.measure(self._X).tolist()
             ref = self._ref_list[self._k]
-            e_lat, e_lon, e_psi = tracking_errors_scalar(x, y, th, ref[0], ref[1],
-                                                         self._ref_heading_list[self._k])
+            errors = tracking_errors_scalar(x, y, th, ref[0], ref[1], self._ref_heading_list[self._k])
         k = self._k
-        self._obs_buf[:] = self._obs_rows[k:k + self.horizon + 1]
-        dx, dy, dth, t0, t1 = self._obs_cols
-        dx -= x
-        dy -= y
-        dth -= th
-        if self.obs_frame == "global":
-            self._obs_head[:] = (wrap_angle_scalar(th), v, w, e_lat, e_lon, e_psi)
-        else:
-            c, s = math.cos(th), math.sin(th)
-            np.multiply(dx, c, out=t0)
-            np.multiply(dx, -s, out=t1)
-            np.multiply(dy, s, out=dx)
-            dx += t0                                  # c dx + s dy
-            dy *= c
-            dy += t1                                  # -s dx + c dy
-            np.subtract(np.pi, dth, out=dth)          # wrap into (-pi, pi]
-            np.mod(dth, 2.0 * np.pi, out=dth)
-            np.subtract(np.pi, dth, out=dth)
-            self._obs_head[:] = (c, s, v, w, e_lat, e_lon, e_psi)
-        return self._obs_full.astype(np.float32)
+        return self._encoder.encode((x, y, th, v, w), errors, self._ref_rows[k:k + self.horizon + 1])
 
     # ------------------------------------------------------------------ rendering
     def render(self) -> np.ndarray | None:
@@ -479,8 +441,13 @@ class CorridorTrackingEnv(gym.Env):
         if self._renderer is None:
             from corridor_env.render import CorridorRenderer
 
-            self._renderer = CorridorRenderer(self, human=self.render_mode == "human")
-        return self._renderer.draw()
+            n = self.n_samples
+            states, _ = self.reference_window(0, n)
+            self._renderer = CorridorRenderer(self.params, states, self.error_headings(0, n),
+                                              title=self.scenario.name,
+                                              human=self.render_mode == "human",
+                                              fps=self.metadata["render_fps"])
+        return self._renderer.draw(self._X, self._k)
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -1,4 +1,4 @@
-"""Tracking-error geometry of SPEC §2, written once for numpy and CasADi.
+"""Tracking-error geometry of docs/formulation.md §2, written once for numpy and CasADi.
 
 Reference heading for the errors [2.6] is the chord between consecutive reference samples by
 default (``heading_reference="chord"``); ``"tangent"`` uses the analytic path tangent [3.3]
@@ -83,3 +83,13 @@ def wrap_angle_scalar(angle: float) -> float:
     elif wrapped <= -math.pi:
         wrapped += 2.0 * math.pi
     return wrapped
+
+
+def offset_curve(states: np.ndarray, heading: np.ndarray, offset: float) -> np.ndarray:
+    """Points (n, 2) of the reference ``states`` (n, >=2) shifted by ``offset`` along the left
+    normal of ``heading`` (n,): the corridor band (``±d_safe``) and the aisle walls
+    (``±W_aisle/2``) for plots."""
+    states = np.asarray(states, dtype=np.float64)
+    heading = np.asarray(heading, dtype=np.float64)
+    return np.stack([states[:, 0] - offset * np.sin(heading),
+                     states[:, 1] + offset * np.cos(heading)], axis=1)

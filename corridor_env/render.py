@@ -1,16 +1,21 @@
-"""Matplotlib rendering of the corridor env: aisle walls, ±d_safe band, reference path, robot body."""
+"""Matplotlib rendering of the corridor scene: aisle walls, ±d_safe band, reference path, robot body.
+
+The renderer is built from the robot parameters and the reference (states and the error
+headings of the corridor, e.g. ``env.reference_window(0, n)[0]`` and ``env.error_headings(0, n)``)
+and draws one frame per ``draw(state, k)``; it knows nothing of the env.
+"""
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from corridor_env.footprint import body_points
+from corridor_env.geometry import offset_curve
+from corridor_env.params import RobotParams
 
-if TYPE_CHECKING:
-    from corridor_env.env import CorridorTrackingEnv
+__all__ = ["CorridorRenderer", "body_corners", "offset_curve"]
 
 
 def body_corners(state: np.ndarray, length: float, width: float) -> np.ndarray:
@@ -20,21 +25,40 @@ def body_corners(state: np.ndarray, length: float, width: float) -> np.ndarray:
                                 math.cos, math.sin), dtype=np.float64)
 
 
-def offset_curve(states: np.ndarray, heading: np.ndarray, offset: float) -> np.ndarray:
-    """Points of the reference shifted by ``offset`` along the left normal of ``heading``."""
-    return np.stack([states[:, 0] - offset * np.sin(heading),
-                     states[:, 1] + offset * np.cos(heading)], axis=1)
-
-
 class CorridorRenderer:
-    """Draws the env's scene around the robot with matplotlib (Agg, or a window for ``human``)."""
+    """Draws the scene around the robot with matplotlib (Agg, or a window for ``human``).
 
-    def __init__(self, env: CorridorTrackingEnv, human: bool = False, view: float = 3.0) -> None:
+    Args:
+        params: robot parameters (body size, aisle width, d_safe, T_s).
+        ref_states: reference states (n, >=2) of the whole episode.
+        headings: error headings (n,) of the corridor at those samples (chord or tangent).
+        title: text before the time in the frame title (e.g. the scenario name).
+        human: draw into a window (``plt.pause``) instead of returning RGB arrays.
+        view: half width of the view around the robot, m.
+        fps: frame rate of the ``human`` window.
+    """
+
+    def __init__(self, params: RobotParams, ref_states: np.ndarray, headings: np.ndarray, *,
+                 title: str = "", human: bool = False, view: float = 3.0, fps: float = 20.0) -> None:
         import matplotlib
 
-        self.env = env
+        states = np.asarray(ref_states, dtype=np.float64)
+        heading = np.asarray(headings, dtype=np.float64)
+        if states.ndim != 2 or states.shape[1] < 2 or len(states) < 1:
+            raise ValueError(f"ref_states must have shape (n, >=2) with n >= 1, got {states.shape}")
+        if heading.shape != (len(states),):
+            raise ValueError(f"headings must have shape ({len(states)},), got {heading.shape}")
+        self.params = params
+        self.ref_states = states
+        self.headings = heading
+        self.title = title
         self.human = human
         self.view = view
+        self.fps = fps
+        # The static lines, computed once: aisle walls and the corridor band.
+        self._bands = [(offset_curve(states, heading, off), style)
+                       for off, style in ((params.aisle_width / 2, "k-"), (-params.aisle_width / 2, "k-"),
+                                          (params.d_safe, "g--"), (-params.d_safe, "g--"))]
         if human:
             import matplotlib.pyplot as plt
 
@@ -49,40 +73,39 @@ class CorridorRenderer:
             self.ax = self.fig.add_subplot(1, 1, 1)
         self._matplotlib = matplotlib
 
-    def draw(self) -> np.ndarray | None:
-        env = self.env
-        p = env.params
-        n = env.n_samples
-        states, _ = env.reference_window(0, n)
-        heading = env.error_headings(0, n)
+    def draw(self, state: np.ndarray, k: int) -> np.ndarray | None:
+        """One frame of the robot at ``state`` (x, y, theta, ...) at sample ``k``: an RGB array
+        (H, W, 3) uint8, or None in ``human`` mode."""
+        p = self.params
+        states = self.ref_states
+        n = len(states)
         ax = self.ax
         ax.clear()
-        for off, style in ((p.aisle_width / 2, "k-"), (-p.aisle_width / 2, "k-"),
-                           (p.d_safe, "g--"), (-p.d_safe, "g--")):
-            pts = offset_curve(states, heading, off)
+        for pts, style in self._bands:
             ax.plot(pts[:, 0], pts[:, 1], style, lw=1.5 if style == "k-" else 1.0)
         ax.plot(states[:, 0], states[:, 1], color="tab:blue", lw=0.8, label="reference")
-        X = env.state
+        X = np.asarray(state, dtype=np.float64)
         corners = body_corners(X, p.robot_length, p.robot_width)
         ax.fill(corners[:, 0], corners[:, 1], color="tab:orange", alpha=0.5)
         ax.arrow(X[0], X[1], 0.5 * math.cos(X[2]), 0.5 * math.sin(X[2]), width=0.02,
                  color="tab:red")
-        ref = states[min(env.k, n - 1)]
+        ref = states[min(int(k), n - 1)]
         ax.plot(ref[0], ref[1], "bo", ms=3)
         ax.set_xlim(X[0] - self.view, X[0] + self.view)
         ax.set_ylim(X[1] - self.view, X[1] + self.view)
         ax.set_aspect("equal")
-        ax.set_title(f"{env.scenario.name}  t = {env.k * p.dt:.2f} s")
+        ax.set_title(f"{self.title}  t = {int(k) * p.dt:.2f} s")
         self.fig.canvas.draw()
         if self.human:
             import matplotlib.pyplot as plt
 
-            plt.pause(1.0 / env.metadata["render_fps"])
+            plt.pause(1.0 / self.fps)
             return None
         buf = np.asarray(self.fig.canvas.buffer_rgba())
         return buf[:, :, :3].copy()
 
     def close(self) -> None:
+        """Close the window (``human`` mode)."""
         if self.human:
             import matplotlib.pyplot as plt
 

@@ -176,7 +176,7 @@ def test_reward_is_minus_scaled_improved_stage_cost(scenario, scale):
 
 
 def test_reward_by_hand_simulation_weights():
-    """One step, the SPEC §4 simulation weights typed in: Q, R, and the improved penalty."""
+    """One step, the docs/formulation.md §4 simulation weights typed in: Q, R, and the improved penalty."""
     env = make(scenario="recovery_line", initial_lateral_error=0.2)
     env.reset(seed=0)
     _, reward, _, _, info = env.step(np.array([0.2, 0.1]))
@@ -438,6 +438,28 @@ def test_rgb_array_render():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         assert CorridorTrackingEnv().render() is None
+
+
+def test_renderer_is_built_from_parameters_and_reference():
+    """The renderer needs no env: parameters, the reference and its headings, then draw(state, k);
+    the env's frame is exactly that renderer's."""
+    from corridor_env.render import CorridorRenderer
+
+    env = make(scenario="recovery_line", render_mode="rgb_array", n_samples=50)
+    env.reset(seed=0)
+    env.step(np.array([0.4, 0.1]))
+    base = env.unwrapped
+    states, _ = base.reference_window(0, base.n_samples)
+    renderer = CorridorRenderer(base.params, states, base.error_headings(0, base.n_samples),
+                                title=base.scenario.name)
+    mine = renderer.draw(base.state, base.k)
+    np.testing.assert_array_equal(mine, env.render())
+    moved = base.state + np.array([0.3, 0.0, 0.5, 0.0, 0.0])
+    assert not np.array_equal(renderer.draw(moved, base.k), mine)   # the state is drawn
+    with pytest.raises(ValueError, match="headings"):
+        CorridorRenderer(base.params, states, np.zeros(3))
+    renderer.close()
+    env.close()
 
 
 def _naive_obs(env) -> np.ndarray:

@@ -50,7 +50,7 @@ def test_unsaturated_inner_loop_is_deadbeat_on_the_model():
     obs, _ = env.reset(seed=0)
     v_c, w_c = pol.commands(obs)
     action, _ = pol.predict(obs)
-    assert not pol.last_info["saturated"]
+    assert pol.last_info["status"] == "ok"
     _, _, _, _, info = env.step(action)
     assert info["state"][3] == pytest.approx(v_c, abs=1e-5)
     assert info["state"][4] == pytest.approx(w_c, abs=1e-5)
@@ -70,7 +70,7 @@ def test_recovers_into_the_corridor_on_recovery_line_and_stays():
 
 def test_published_gains_stay_within_the_torque_limit():
     """The controller's own output (before the env clips) is within the limit, and its
-    ``saturated`` flag is set exactly when the raw inverse-dynamics demand exceeds the limit."""
+    status is ``saturated`` exactly when the raw inverse-dynamics demand exceeds the limit."""
     env = make("recovery_line", n_samples=60)
     pol = KanayamaPolicy.from_env(env)
     p = pol.params
@@ -86,13 +86,14 @@ def test_published_gains_stay_within_the_torque_limit():
         raw = inverse_dynamics((row1[3] - row0[3]) / p.dt + (v_c - float(obs[1])) / p.dt,
                                (row1[4] - row0[4]) / p.dt + (w_c - float(obs[2])) / p.dt, p)
         peak = float(np.max(np.abs(raw)))
-        assert info["saturated"] == (peak > p.torque_limit)
-        if info["saturated"]:  # scaled back onto the limit, ratio of the two wheels kept
+        saturated = info["status"] == "saturated"
+        assert saturated == (peak > p.torque_limit)
+        if saturated:  # scaled back onto the limit, ratio of the two wheels kept
             assert float(np.max(np.abs(action))) == pytest.approx(1.0, abs=1e-6)
             np.testing.assert_allclose(action, raw / peak, rtol=1e-5, atol=1e-6)
         else:
             np.testing.assert_allclose(action, raw / p.torque_limit, rtol=1e-5, atol=1e-6)
-        flags.append(info["saturated"])
+        flags.append(saturated)
         obs, _, term, trunc, _ = env.step(action)
         if term or trunc:
             break

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 import corridor_env  # noqa: F401
 from controllers import NMPCPolicy, settings_from_env
-from controllers.nmpc import NLPProblem, _shift_index
+from controllers.nlp import NLPProblem, _shift_index
 from corridor_env.costs import HARDWARE, SIMULATION, SOFT_VARIANTS, VARIANTS
 
 _CACHE: dict = {}
