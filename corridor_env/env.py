@@ -254,6 +254,7 @@ class CorridorTrackingEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         obs_dim = obs_size(obs_frame, self.horizon)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float32)
+        self._encoder = ObservationEncoder(obs_frame, self.horizon, self.params.torque_limit)
 
         self._ref_states = np.zeros((0, 5))
         self._ref_torques = np.zeros((0, 2))
@@ -262,7 +263,6 @@ class CorridorTrackingEnv(gym.Env):
         self._X = np.zeros(5)
         self._k = 0
         self._renderer: Any = None
-        self._encoder = ObservationEncoder(obs_frame, self.horizon, self.params.torque_limit)
         self._d_safe = self.params.d_safe
         self._wall_clearance = self.params.wall_clearance
 
@@ -282,6 +282,8 @@ class CorridorTrackingEnv(gym.Env):
         # Plain-float copies for the per-step scalar arithmetic (same values, faster indexing).
         self._ref_list = self._ref_rows.tolist()
         self._ref_heading_list = heading.tolist()
+        # Preview rows as the observation encoder takes them (robot frame: torques scaled).
+        self._obs_rows = self._encoder.prepare_rows(self._ref_rows)
 
     def reference_window(self, k: int | None = None, n: int | None = None
                          ) -> tuple[np.ndarray, np.ndarray]:
@@ -431,7 +433,7 @@ class CorridorTrackingEnv(gym.Env):
             ref = self._ref_list[self._k]
             errors = tracking_errors_scalar(x, y, th, ref[0], ref[1], self._ref_heading_list[self._k])
         k = self._k
-        return self._encoder.encode((x, y, th, v, w), errors, self._ref_rows[k:k + self.horizon + 1])
+        return self._encoder.encode((x, y, th, v, w), errors, self._obs_rows[k:k + self.horizon + 1])
 
     # ------------------------------------------------------------------ rendering
     def render(self) -> np.ndarray | None:

@@ -103,14 +103,23 @@ class ObservationEncoder:
         self._rows = self._full[self.header_size:].reshape(n, ROW_SIZE)
         self._cols = (self._rows[:, 0], self._rows[:, 1], self._rows[:, 2], np.empty(n), np.empty(n))
 
-    def encode(self, state: Sequence[float], errors: Sequence[float], ref_rows: np.ndarray
+    def prepare_rows(self, ref_rows: np.ndarray) -> np.ndarray:
+        """Global reference rows ``(n, 7)`` ``[x, y, theta, v, omega, tau_r, tau_l]_ref`` as
+        :meth:`encode` takes them (a copy; ``"robot"``: torques divided by the torque limit).
+        Independent of the state, so a caller can prepare a whole reference once."""
+        rows = np.array(ref_rows, dtype=np.float64)
+        if self.obs_frame == "robot":
+            rows[:, 5:] /= self.torque_limit
+        return rows
+
+    def encode(self, state: Sequence[float], errors: Sequence[float], rows: np.ndarray
                ) -> np.ndarray:
         """The observation (float32) of ``state`` = (x, y, theta, v, omega) with tracking
-        ``errors`` = (e_lat, e_lon, e_psi) and the global reference rows ``(horizon + 1, 7)``
-        ``[x, y, theta, v, omega, tau_r, tau_l]_ref`` of samples k .. k + horizon."""
+        ``errors`` = (e_lat, e_lon, e_psi) and the reference rows ``(horizon + 1, 7)`` of samples
+        k .. k + horizon, prepared by :meth:`prepare_rows`."""
         x, y, th, v, w = state
         e_lat, e_lon, e_psi = errors
-        self._rows[:] = ref_rows
+        self._rows[:] = rows
         dx, dy, dth, t0, t1 = self._cols
         dx -= x
         dy -= y
@@ -118,7 +127,6 @@ class ObservationEncoder:
         if self.obs_frame == "global":
             self._head[:] = (wrap_angle_scalar(th), v, w, e_lat, e_lon, e_psi)
         else:
-            self._rows[:, 5:] /= self.torque_limit
             c, s = math.cos(th), math.sin(th)
             np.multiply(dx, c, out=t0)
             np.multiply(dx, -s, out=t1)
@@ -141,4 +149,4 @@ def encode_observation(obs_frame: str, state: Sequence[float], errors: Sequence[
     if rows.ndim != 2 or rows.shape[1] != ROW_SIZE or len(rows) < 1:
         raise ValueError(f"ref_rows must have shape (n, {ROW_SIZE}) with n >= 1, got {rows.shape}")
     enc = ObservationEncoder(obs_frame, len(rows) - 1, torque_limit)
-    return enc.encode([float(s) for s in state], [float(e) for e in errors], rows)
+    return enc.encode([float(s) for s in state], [float(e) for e in errors], enc.prepare_rows(rows))
