@@ -27,6 +27,11 @@ ENV_KWARGS_FILE = "env_kwargs.json"
 ALGO_FILE = "algo.json"
 
 
+def is_model_dir(path: str | Path) -> bool:
+    """True for a directory holding a saved model (``model.zip``)."""
+    return (Path(path) / MODEL_FILE).is_file()
+
+
 def _algo_class(algo: str) -> type:
     from stable_baselines3 import PPO, SAC
 

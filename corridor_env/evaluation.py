@@ -1,0 +1,377 @@
+"""Evaluation as a library: any policies on a suite of scenarios, in one call.
+
+::
+
+    from corridor_env.evaluation import evaluate
+
+    result = evaluate({"mine": lambda env: MyPolicy(env), "improved": "nmpc_improved"}, "paper")
+    print(result.to_markdown())
+    result.save("results/mine")          # tables.json, tables.md, runs.json, figures
+
+``policies`` maps a label to
+
+* a factory ``env -> policy`` (any object with stable-baselines3's ``predict``; with ``n_jobs > 1``
+  it must be picklable by joblib, which lambdas and closures are through cloudpickle),
+* a registered controller name (``"nmpc_improved"``, ``"kanayama_tl"``, ``"rl_ppo"``, a model
+  directory; resolved by :mod:`controllers.registry` on first use), or
+* a :class:`PolicySpec` (a factory or a name, with the env keywords it needs and overrides).
+
+Suites (:data:`SUITES`): ``paper`` (every table of the paper's study: nominal, recovery, hardware
+conditions and the multi-IC studies), ``aisles`` (``s_curve``, ``aisle_turn``, ``lane_change``), or
+any list of scenario / multi-IC study names, or of :class:`Case` objects (a scenario with env
+keywords and explicit episodes: what the robustness sweep builds).
+
+Every episode is :func:`corridor_env.runner.run_episode` with ``seed`` (plus the case's seed
+offset) and the case's reset options, so its metrics are exactly ``run_episode``'s. Work is split
+into one task per (case, label) and spread over ``n_jobs`` joblib workers (the backend is joblib's
+current one, so ``joblib.parallel_config(backend="dask")`` moves it to a cluster).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from corridor_env.metrics import aggregate_metrics, fallback_pct, infeasible_start
+from corridor_env.runner import Policy, run_episode
+from corridor_env.scenarios import MULTI_IC_STUDIES, SCENARIOS, episodes_of
+
+logger = logging.getLogger(__name__)
+
+PolicyFactory = Callable[[gym.Env], Policy]
+
+#: Paper tables in the order of the study (``multi_ic_line_alpha0`` is the project's addition: the
+#: paper does not settle the line angle of its multi-IC test, docs/formulation.md §5).
+PAPER_TABLES: tuple[str, ...] = ("nominal_line", "nominal_circle", "recovery_line", "recovery_circle",
+                                 "hardware_line", "hardware_circle", *MULTI_IC_STUDIES)
+AISLE_TABLES: tuple[str, ...] = ("s_curve", "aisle_turn", "lane_change")
+SUITES: Mapping[str, tuple[str, ...]] = {"paper": PAPER_TABLES, "aisles": AISLE_TABLES}
+#: Series kept per episode for the figures (``keep_series=True``).
+SERIES_KEYS = ("t", "x", "y", "x_ref", "y_ref", "e_lat", "e_lon", "e_psi")
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """A policy factory or a registered controller name, the env keywords it needs (e.g. an RL
+    model's ``obs_frame`` and ``horizon``) and, for a name, overrides for the registry."""
+
+    policy: PolicyFactory | str
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.policy, str) or callable(self.policy)):
+            raise TypeError(f"policy must be a factory env -> policy or a controller name, "
+                            f"got {type(self.policy).__name__}")
+        if self.overrides and not isinstance(self.policy, str):
+            raise ValueError("overrides apply to a controller name only, not to a factory")
+
+
+@dataclass(frozen=True)
+class Case:
+    """One table of an evaluation: a scenario, env keywords, and its episodes.
+
+    ``episodes`` holds ``(seed offset, reset options or None)`` per episode; ``multi`` marks a case
+    whose table entry is the mean ± std over its episodes (the multi-IC studies)."""
+
+    name: str
+    scenario: str
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    episodes: tuple[tuple[int, Mapping[str, Any] | None], ...] = ((0, None),)
+    multi: bool = False
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if self.scenario not in SCENARIOS:
+            raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}, got {self.scenario!r}")
+        if not self.episodes:
+            raise ValueError(f"episodes of case {self.name!r} must not be empty")
+
+    @property
+    def n_samples(self) -> int:
+        """Samples per episode."""
+        return int(self.env_kwargs.get("n_samples", SCENARIOS[self.scenario].n_samples))
+
+    def make_env(self, **extra: Any) -> gym.Env:
+        """The case's env (``extra``: e.g. a policy's observation layout)."""
+        import corridor_env  # noqa: F401  (registers the env id)
+
+        return gym.make("CorridorTracking-v0", scenario=self.scenario, **{**self.env_kwargs, **extra})
+
+
+def case_of(name: str, n_samples: int | None = None) -> Case:
+    """The :class:`Case` of a scenario or multi-IC study name (``n_samples`` shortens it)."""
+    base, overrides, options = episodes_of(name)
+    env_kwargs: dict[str, Any] = dict(overrides)
+    if n_samples is not None:
+        env_kwargs["n_samples"] = n_samples
+    if name in MULTI_IC_STUDIES:
+        desc = f"multi-IC study on {base}" + (f" with {dict(overrides)}" if overrides else "")
+    else:
+        desc = SCENARIOS[name].description
+    return Case(name, base, env_kwargs, tuple((0, o) for o in options), multi=len(options) > 1,
+                description=desc)
+
+
+def cases_of(suite: str | Sequence[str | Case], n_samples: int | None = None) -> list[Case]:
+    """Cases of a suite name, or of a list of scenario / study names and :class:`Case` objects."""
+    if isinstance(suite, str):
+        if suite in SUITES:
+            names: Sequence[str | Case] = SUITES[suite]
+        else:
+            names = [suite]
+    else:
+        names = list(suite)
+    if not names:
+        raise ValueError("suite must name at least one scenario")
+    out = [n if isinstance(n, Case) else case_of(n, n_samples) for n in names]
+    dup = [n for n, k in Counter(c.name for c in out).items() if k > 1]
+    if dup:
+        raise ValueError(f"suite has duplicate case names {dup}")
+    return out
+
+
+@dataclass
+class EpisodeRecord:
+    """One evaluated episode: its metrics and what the policy reported."""
+
+    case: str
+    label: str
+    index: int
+    seed: int
+    options: dict[str, Any] | None
+    metrics: dict[str, float | None]
+    first_status: str | None
+    first_success: bool | None
+    infeasible_start: bool
+    fallback_steps: dict[str, int]
+    fallback_pct: float | None
+    action_ms: float
+    initial: tuple[float, float]
+    plant: dict[str, Any]
+    series: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``runs.json`` entry (no series)."""
+        return {"case": self.case, "controller": self.label, "index": self.index, "seed": self.seed,
+                "options": self.options, "first_status": self.first_status,
+                "first_success": self.first_success, "infeasible_start": self.infeasible_start,
+                "fallback_steps": self.fallback_steps, "fallback_pct": self.fallback_pct,
+                "action_ms": self.action_ms, "initial": list(self.initial), "plant": self.plant,
+                "metrics": self.metrics}
+
+
+def _resolve(label: str, value: Any) -> tuple[PolicyFactory, dict[str, Any]]:
+    """(picklable factory, env keywords) of one ``policies`` entry."""
+    spec = value if isinstance(value, PolicySpec) else PolicySpec(value)
+    if isinstance(spec.policy, str):
+        from controllers.registry import controller_spec
+
+        try:
+            reg = controller_spec(spec.policy, **dict(spec.overrides))
+        except ValueError as exc:
+            raise ValueError(f"policies[{label!r}]: {exc}") from None
+        return reg, {**reg.env_kwargs, **spec.env_kwargs}
+    return spec.policy, dict(spec.env_kwargs)
+
+
+def _run_task(case: Case, label: str, factory: PolicyFactory, env_kwargs: Mapping[str, Any], seed: int,
+              keep_series: bool) -> list[EpisodeRecord]:
+    """Every episode of one (case, label), in one worker: one env, one policy."""
+    env = case.make_env(**env_kwargs)
+    try:
+        policy = factory(env)
+        records = []
+        for index, (offset, options) in enumerate(case.episodes):
+            reset = getattr(policy, "reset", None)
+            if callable(reset):
+                reset()
+            ep_seed = seed + int(offset)
+            res = run_episode(env, policy, seed=ep_seed, options=dict(options) if options else None)
+            log = res.log
+            info = log.policy_info
+            series: dict[str, np.ndarray] = {}
+            if keep_series:
+                series = {"t": log.t, "x": log.state[:, 0], "y": log.state[:, 1],
+                          "x_ref": log.reference[:, 0], "y_ref": log.reference[:, 1],
+                          "e_lat": log.e_lat, "e_lon": log.e_lon, "e_psi": log.e_psi}
+            plant = getattr(env.unwrapped, "plant_values", {}) or {}
+            records.append(EpisodeRecord(
+                case=case.name, label=label, index=index, seed=ep_seed,
+                options=dict(options) if options else None, metrics=dict(res.metrics),
+                first_status=str(info[0].get("status")) if info else None,
+                first_success=bool(info[0].get("success")) if info else None,
+                infeasible_start=infeasible_start(info),
+                fallback_steps=dict(Counter(str(i.get("fallback_source")) for i in info if i.get("fallback"))),
+                fallback_pct=fallback_pct(info),
+                action_ms=float(1e3 * np.median(log.predict_time_s)) if log.predict_time_s.size else 0.0,
+                initial=(float(log.e_lat[0]), float(log.e_psi[0])),
+                plant={k: v for k, v in plant.items() if v not in (0, 0.0, None)},
+                series=series,
+            ))
+        return records
+    finally:
+        env.close()
+
+
+@dataclass
+class EvaluationResult:
+    """What :func:`evaluate` returns: the cases, the labels, every episode, and the tables."""
+
+    cases: list[Case]
+    labels: list[str]
+    episodes: list[EpisodeRecord]
+    wall_time_s: float = 0.0
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def records(self, case: str, label: str) -> list[EpisodeRecord]:
+        """Episodes of one (case, label), in episode order."""
+        return sorted((r for r in self.episodes if r.case == case and r.label == label),
+                      key=lambda r: r.index)
+
+    @property
+    def tables(self) -> dict[str, dict[str, Any]]:
+        """``{case: {label: metrics | None}}``: a single-episode case gives the episode's metrics, a
+        multi-IC case ``{metric: {"mean", "std"}}`` (population std over its episodes); ``None`` is
+        the paper's N/A (an episode whose first step the controller reported infeasible)."""
+        out: dict[str, dict[str, Any]] = {}
+        for case in self.cases:
+            row: dict[str, Any] = {}
+            for label in self.labels:
+                recs = self.records(case.name, label)
+                if not recs:
+                    continue
+                if any(r.infeasible_start for r in recs):
+                    row[label] = None
+                elif case.multi:
+                    row[label] = aggregate_metrics([r.metrics for r in recs])
+                else:
+                    row[label] = dict(recs[0].metrics)
+            if row:
+                out[case.name] = row
+        return out
+
+    def summary(self, case: str, label: str) -> dict[str, Any]:
+        """Table entry of one (case, label) with the extras a comparison shows: the metrics (mean
+        over the episodes, ``<metric>_std`` for multi-IC cases) even where the paper's rule says
+        N/A, ``infeasible_start`` (episode count), ``fallback_pct``, ``action_ms`` (median),
+        ``never_recovered`` and ``n_episodes``."""
+        recs = self.records(case, label)
+        if not recs:
+            raise ValueError(f"no episodes of ({case!r}, {label!r})")
+        entry: dict[str, Any] = {}
+        if len(recs) == 1:
+            entry.update(recs[0].metrics)
+        else:
+            for key, agg in aggregate_metrics([r.metrics for r in recs]).items():
+                entry[key] = agg["mean"]
+                entry[f"{key}_std"] = agg["std"]
+        entry["infeasible_start"] = sum(r.infeasible_start for r in recs)
+        entry["fallback_pct"] = float(np.mean([r.fallback_pct or 0.0 for r in recs]))
+        entry["action_ms"] = float(np.median([r.action_ms for r in recs]))
+        entry["never_recovered"] = sum(r.metrics.get("recovery_s") is None for r in recs)
+        entry["n_episodes"] = len(recs)
+        return entry
+
+    def summaries(self) -> dict[str, dict[str, dict[str, Any]]]:
+        """:meth:`summary` of every (case, label)."""
+        return {c.name: {lab: self.summary(c.name, lab) for lab in self.labels
+                         if self.records(c.name, lab)} for c in self.cases}
+
+    def to_markdown(self, title: str = "Evaluation", columns: Sequence[str] | None = None) -> str:
+        """Tables in the paper's layout (one per case, labels as rows); see
+        :func:`corridor_env.report.tables_markdown`."""
+        from corridor_env.report import tables_markdown
+
+        return tables_markdown(self, title=title, columns=columns)
+
+    def save(self, directory: str | Path, *, figures: bool = True, title: str = "Evaluation",
+             columns: Sequence[str] | None = None) -> Path:
+        """Write ``tables.json``, ``tables.md``, ``runs.json`` (every episode) and, with
+        ``figures``, one figure per case; returns the directory."""
+        from corridor_env.report import save_result
+
+        return save_result(self, Path(directory), figures=figures, title=title, columns=columns)
+
+
+def evaluate(
+    policies: Mapping[str, PolicyFactory | str | PolicySpec],
+    suite: str | Sequence[str | Case],
+    *,
+    n_jobs: int = 1,
+    seed: int = 0,
+    progress: bool = True,
+    n_samples: int | None = None,
+    only: Mapping[str, Iterable[str]] | None = None,
+    keep_series: bool = True,
+) -> EvaluationResult:
+    """Evaluate every policy on every case of ``suite`` (see the module docstring).
+
+    ``only`` restricts some cases to some labels (``{case: labels}``; the paper's study runs each
+    scenario with the controllers the paper ran on it). ``n_samples`` shortens every episode
+    (smoke runs). ``keep_series=False`` drops the per-sample series (large sweeps)."""
+    if not isinstance(policies, Mapping) or not policies:
+        raise ValueError("policies must be a non-empty mapping label -> factory, name or PolicySpec")
+    for label in policies:
+        if not isinstance(label, str) or not label:
+            raise ValueError(f"policies: labels must be non-empty strings, got {label!r}")
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs == 0 or n_jobs < -1:
+        raise ValueError(f"n_jobs must be a positive integer or -1, got {n_jobs!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    if n_samples is not None and (isinstance(n_samples, bool) or not isinstance(n_samples, int)
+                                  or n_samples < 2):
+        raise ValueError(f"n_samples must be an integer >= 2, got {n_samples!r}")
+    cases = cases_of(suite, n_samples)
+    resolved = {label: _resolve(label, value) for label, value in policies.items()}
+    names = {c.name for c in cases}
+    if only is not None:
+        bad = sorted(set(only) - names)
+        if bad:
+            raise ValueError(f"only: unknown case(s) {bad}; cases: {sorted(names)}")
+        only = {k: set(v) for k, v in only.items()}
+    tasks = [(c, label) for c in cases for label in policies
+             if only is None or c.name not in only or label in only[c.name]]
+    # Longest tasks first keeps every worker busy to the end.
+    tasks.sort(key=lambda t: -len(t[0].episodes) * t[0].n_samples)
+    t0 = time.perf_counter()
+    if n_jobs == 1:
+        it: Iterable[list[EpisodeRecord]] = (
+            _run_task(c, label, *resolved[label], int(seed), keep_series) for c, label in tasks)
+    else:
+        from joblib import Parallel, delayed
+
+        it = Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
+            delayed(_run_task)(c, label, *resolved[label], int(seed), keep_series) for c, label in tasks)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, total=len(tasks), desc="evaluate", unit="task")
+    episodes = [r for recs in it for r in recs]
+    wall = time.perf_counter() - t0
+    order = {c.name: i for i, c in enumerate(cases)}
+    labels = list(policies)
+    episodes.sort(key=lambda r: (order[r.case], labels.index(r.label), r.index))
+    logger.info("%d episodes of %d tasks in %.1f s", len(episodes), len(tasks), wall)
+    return EvaluationResult(cases, labels, episodes, wall,
+                            {"seed": int(seed), "n_jobs": n_jobs, "n_samples": n_samples,
+                             "n_tasks": len(tasks), "wall_time_s": wall})
+
+
+def paper_pairs(labels: Mapping[str, str] | None = None) -> dict[str, list[str]]:
+    """``only`` for :func:`evaluate` that runs each paper table with the controllers the paper ran
+    on it; ``labels`` maps a variant name to its label (default: the variant name itself)."""
+    out: dict[str, list[str]] = {}
+    for name in PAPER_TABLES:
+        base = episodes_of(name)[0]
+        out[name] = [(labels or {}).get(v, v) for v in SCENARIOS[base].controllers]
+    return out
+

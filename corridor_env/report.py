@@ -1,0 +1,392 @@
+"""Tables and figures of evaluations and sweeps: the one place results are written out.
+
+* :func:`tables_markdown` / :func:`save_result`: an :class:`~corridor_env.evaluation.EvaluationResult`
+  as the paper's table layout (one table per case, controllers as rows), ``tables.json``,
+  ``runs.json`` and one figure per case (:func:`plot_case`);
+* :func:`sweep_markdown` / :func:`plot_sweep`: the robustness sweep's tables, per-axis plots and
+  heatmaps (a diverging colour scale centred on the base condition, clipped at robust percentiles,
+  every cell annotated).
+
+Formats and units of the metrics come from :mod:`corridor_env.metrics`.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from corridor_env.geometry import offset_curve
+from corridor_env.metrics import METRIC_HEADERS, METRIC_KEYS, format_metric
+
+if TYPE_CHECKING:
+    from corridor_env.evaluation import Case, EpisodeRecord, EvaluationResult
+
+ZOOM_SAMPLES = 80  # trajectory panels show the first 4 s
+#: Extra columns of a comparison table (after the paper's metrics).
+COMPARISON_COLUMNS: tuple[str, ...] = ("latP95", "latMax", "lonP95", "psiP95", "viol_pct", "recovery_s",
+                                       "collision_pct", "clearance_min", "body_collision_pct",
+                                       "fallback_pct", "action_ms")
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _notes(entry: dict[str, Any]) -> list[str]:
+    notes = []
+    if entry.get("infeasible_start"):
+        notes.append(f"**N/A in the paper's sense**: infeasible at the first step in "
+                     f"{entry['infeasible_start']}/{entry['n_episodes']} episodes; numbers are its fallback's")
+    if entry.get("fallback_pct", 0.0) > 0:
+        notes.append(f"fallback on {entry['fallback_pct']:.1f}% of steps")
+    if (entry.get("collision_pct") or 0.0) > 0:
+        notes.append(f"**leaves the aisle** (centre beyond the wall clearance on "
+                     f"{entry['collision_pct']:.1f}% of samples)")
+    if (entry.get("body_collision_pct") or 0.0) > 0:
+        notes.append(f"body through a wall on {entry['body_collision_pct']:.1f}% of samples")
+    if entry.get("never_recovered"):
+        notes.append(f"{entry['never_recovered']}/{entry['n_episodes']} episodes never get back into "
+                     "the corridor")
+    return notes
+
+
+def tables_markdown(result: EvaluationResult, title: str = "Evaluation",
+                    columns: Sequence[str] | None = None, header: str = "") -> str:
+    """One markdown table per case, a row per label.
+
+    With ``columns=None`` the paper's metrics (``METRIC_KEYS``) and the paper's N/A rule (a row of
+    N/A where the first step was infeasible), then the fallback steps under each table. With
+    ``columns`` (e.g. :data:`COMPARISON_COLUMNS`) every row shows its numbers, with notes (N/A,
+    fallbacks, leaving the aisle, body collisions)."""
+    lines = [f"# {title}", ""]
+    if header:
+        lines += [header, ""]
+    lines += ["Lengths in m, angles in rad; t_ms: mean solve time per step. N/A: infeasible at the first "
+              "step (the hard corridor started outside it). Multi-IC rows: mean ± std (population) over "
+              "the ten initial conditions. recovery: time of the first sample back within d_safe. "
+              "Definitions: docs/formulation.md §6.", ""]
+    tables = result.tables
+    for case in result.cases:
+        if case.name not in tables and columns is None:
+            continue
+        lines += [f"## {case.name} — {case.description}" if case.description else f"## {case.name}", ""]
+        if columns is None:
+            keys = METRIC_KEYS
+            lines += ["| controller | " + " | ".join(METRIC_HEADERS[k] for k in keys) + " |",
+                      "|---|" + "---|" * len(keys)]
+            fallbacks: dict[str, Counter[str]] = {}
+            for label, metrics in tables[case.name].items():
+                cells = (["N/A"] * len(keys) if metrics is None
+                         else [format_metric(k, metrics.get(k)) for k in keys])
+                lines.append(f"| {label} | " + " | ".join(cells) + " |")
+                if metrics is not None:
+                    used: Counter[str] = Counter()
+                    for r in result.records(case.name, label):
+                        used.update(r.fallback_steps)
+                    if used:
+                        fallbacks[label] = used
+            if fallbacks:
+                parts = [f"{lab}: " + ", ".join(f"{n} × {src}" for src, n in sorted(c.items()))
+                         for lab, c in fallbacks.items()]
+                lines += ["", "Fallback steps: " + "; ".join(parts)]
+        else:
+            keys = tuple(columns)
+            lines += ["| controller | " + " | ".join(METRIC_HEADERS.get(k, k) for k in keys) + " | notes |",
+                      "|---|" + "---|" * (len(keys) + 1)]
+            for label in result.labels:
+                if not result.records(case.name, label):
+                    continue
+                entry = result.summary(case.name, label)
+                cells = []
+                for k in keys:
+                    std = entry.get(f"{k}_std")
+                    value = {"mean": entry.get(k), "std": std} if std is not None else entry.get(k)
+                    cells.append(format_metric(k, value))
+                lines.append(f"| {label} | " + " | ".join(cells) + " | " + "; ".join(_notes(entry)) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def save_result(result: EvaluationResult, out: Path, *, figures: bool = True, title: str = "Evaluation",
+                columns: Sequence[str] | None = None, header: str = "") -> Path:
+    """``tables.json``, ``tables.md``, ``runs.json`` and (``figures``) ``<case>.png`` in ``out``.
+
+    With ``columns`` (a comparison) ``tables.json`` holds :meth:`EvaluationResult.summaries`
+    instead of the paper schema."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out must be a directory, got the file {str(out)!r}")
+    out.mkdir(parents=True, exist_ok=True)
+    tables = result.tables if columns is None else result.summaries()
+    (out / "tables.json").write_text(json.dumps(tables, indent=2) + "\n")
+    (out / "tables.md").write_text(tables_markdown(result, title, columns, header))
+    runs = [r.to_json() for r in result.episodes]
+    (out / "runs.json").write_text(json.dumps({"meta": result.meta, "runs": runs}, indent=1) + "\n")
+    if figures:
+        for case in result.cases:
+            recs = [r for r in result.episodes if r.case == case.name]
+            if recs and all(r.series for r in recs):
+                plot_case(case, recs, out / f"{case.name}.png", result.labels)
+    return out
+
+
+def _label(recs: list[EpisodeRecord]) -> str:
+    return recs[0].label + (" (N/A, fallback)" if any(r.infeasible_start for r in recs) else "")
+
+
+def plot_case(case: Case, records: list[EpisodeRecord], path: Path, labels: Sequence[str]) -> Path:
+    """Single-episode case: the trajectory in the corridor (first seconds) and the three errors
+    over time, every label overlaid. Multi-episode case: the lateral error of each episode, one
+    panel per label."""
+    plt = _pyplot()
+    env = case.make_env()
+    base = env.unwrapped
+    p = base.params
+    n = base.n_samples
+    by = {lab: [r for r in records if r.label == lab] for lab in labels}
+    by = {lab: rs for lab, rs in by.items() if rs}
+    if case.multi:
+        fig, axes = plt.subplots(1, len(by), figsize=(4 * len(by), 3.5), sharey=True, squeeze=False)
+        for ax, (lab, rs) in zip(axes[0], by.items(), strict=True):
+            for r in rs:
+                ax.plot(r.series["t"], r.series["e_lat"], lw=0.9)
+            for off in (p.d_safe, -p.d_safe):
+                ax.axhline(off, color="g", ls="--", lw=0.8)
+            ax.set_title(_label(rs), fontsize=9)
+            ax.set_xlabel("t (s)")
+            ax.set_xlim(0, min(10.0, (n - 1) * p.dt))
+            ax.grid(alpha=0.3)
+        axes[0, 0].set_ylabel("e_lat (m)")
+        fig.suptitle(f"{case.name}: lateral error, {len(case.episodes)} initial conditions")
+    else:
+        ref_states, _ = base.reference_window(0, n)
+        heading = base.error_headings(0, n)
+        fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+        ax = axes[0, 0]
+        for off, style in ((p.aisle_width / 2, "k-"), (-p.aisle_width / 2, "k-"),
+                           (p.d_safe, "g--"), (-p.d_safe, "g--")):
+            w = offset_curve(ref_states, heading, off)
+            ax.plot(w[:, 0], w[:, 1], style, lw=1.0 if style == "k-" else 0.8)
+        ax.plot(ref_states[:, 0], ref_states[:, 1], color="0.5", lw=0.8, label="reference")
+        for lab, rs in by.items():
+            ax.plot(rs[0].series["x"], rs[0].series["y"], lw=1.2, label=_label(rs))
+        zoom = ref_states[: min(n, ZOOM_SAMPLES), :2]
+        lo, hi = zoom.min(axis=0) - 0.4, zoom.max(axis=0) + 0.4
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_title(f"{case.name}: first {ZOOM_SAMPLES * p.dt:.0f} s of the trajectory "
+                     "(walls black, ±d_safe green)", fontsize=9)
+        ax.legend(fontsize=8)
+        for ax, key, unit in ((axes[0, 1], "e_lat", "m"), (axes[1, 0], "e_lon", "m"),
+                              (axes[1, 1], "e_psi", "rad")):
+            for lab, rs in by.items():
+                ax.plot(rs[0].series["t"], rs[0].series[key], lw=1.2, label=_label(rs))
+            if key == "e_lat":
+                for off in (p.d_safe, -p.d_safe):
+                    ax.axhline(off, color="g", ls="--", lw=0.8)
+                for off in (p.wall_clearance, -p.wall_clearance):
+                    ax.axhline(off, color="k", lw=0.8)
+                lim = 2.5 * p.wall_clearance
+                lo_, hi_ = ax.get_ylim()
+                ax.set_ylim(max(lo_, -lim), min(hi_, lim))
+            ax.set_xlabel("t (s)")
+            ax.set_ylabel(f"{key} ({unit})")
+            ax.grid(alpha=0.3)
+        axes[0, 1].set_title("lateral error (±d_safe dashed, wall clearance solid; clipped at "
+                             f"±{2.5 * p.wall_clearance:.2f} m)", fontsize=9)
+        axes[0, 1].legend(fontsize=8)
+        fig.suptitle(case.description or case.name)
+    env.close()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------------- sweeps
+LENGTH_METRICS = ("latP95", "latMax", "lonP95", "clearance_min")  # shown in mm
+SWEEP_HEADERS = {"latP95": "latP95 [mm]", "latMax": "latMax [mm]", "lonP95": "lonP95 [mm]",
+                 "psiP95": "psiP95 [rad]", "viol_pct": "viol %", "clearance_min": "clearance_min [mm]",
+                 "body_collision_pct": "body coll. %", "collision_pct": "centre past wall %",
+                 "t_ms": "t [ms]", "recovery_s": "recovery [s]", "fallback_pct": "fallback %"}
+
+
+def _scale(metric: str) -> float:
+    return 1e3 if metric in LENGTH_METRICS else 1.0
+
+
+def sweep_cell(s: dict[str, Any], metric: str) -> str:
+    """``mean [low, high]`` of a :func:`corridor_env.metrics.summarise` entry, in table units."""
+    if s["mean"] is None:
+        return "n/a"
+    scale = _scale(metric)
+    fmt = "{:.1f}" if metric in LENGTH_METRICS else ("{:.2f}" if metric.endswith(("_pct", "_ms")) or
+                                                     metric in ("t_ms",) else "{:.3f}")
+    text = fmt.format(scale * s["mean"])
+    if s.get("ci_low") is not None:
+        text += f" [{fmt.format(scale * s['ci_low'])}, {fmt.format(scale * s['ci_high'])}]"
+    if s.get("n_none"):
+        text += f" ({s['n_none']} n/a)"
+    return text
+
+
+def sweep_markdown(results: list[dict[str, Any]], meta: dict[str, Any], metrics: Sequence[str]) -> str:
+    """Tables of a sweep, one per axis: mean and 95 % interval of each metric."""
+    lines = ["# Robustness sweep", "", f"Command: `{meta['command']}`", "",
+             f"{meta['n_ic']} seeded initial conditions per cell (e_lat,0 ~ U(±{meta['ic_range'][0]} m), "
+             f"e_psi,0 ~ U(±{meta['ic_range'][1]} rad)), {meta['n_samples'] or 'the scenario'} samples "
+             "per episode. Cells: mean [95 % interval]; Student t for unbounded metrics, a seeded "
+             "bootstrap of the mean for percentages (so the interval stays in [0, 100]). The std "
+             "behind the t interval is the sample std (ddof=1), not the population std of the paper "
+             "tables. Lengths in mm. `t` is the controller's mean compute per step (noisy: shared "
+             "machine). Plant effects: corridor_env.plant; the controllers keep the nominal model.", ""]
+    axes: dict[str, list[dict[str, Any]]] = {}
+    for r in results:
+        axes.setdefault(r["axis"], []).append(r)
+    for axis, rows in axes.items():
+        head = " | ".join(SWEEP_HEADERS.get(m, m) for m in metrics)
+        lines += [f"## {axis}", "", f"| level | controller | {head} |", "|---|---|" + "---|" * len(metrics)]
+        for r in sorted(rows, key=lambda r: (str(type(r["level"])), r["level"])):
+            cells = [sweep_cell(r["metrics"][m], m) for m in metrics]
+            lines.append(f"| {r['label']} | {r['controller']} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def plot_sweep(results: list[dict[str, Any]], controllers: Sequence[str], out: Path,
+               axis_metrics: Sequence[str] = ("clearance_min", "body_collision_pct", "latP95", "t_ms"),
+               heatmap_metrics: Sequence[str] = ("body_collision_pct", "clearance_min", "latP95")
+               ) -> list[Path]:
+    """``axis_<axis>.png`` (metric vs level per controller, 95 % intervals) and
+    ``heatmap_<metric>.png`` (controller × condition)."""
+    plt = _pyplot()
+    written = []
+    axes: dict[str, list[dict[str, Any]]] = {}
+    for r in results:
+        axes.setdefault(r["axis"], []).append(r)
+    for axis, rows in axes.items():
+        labels = list(dict.fromkeys(r["label"] for r in sorted(
+            rows, key=lambda r: (str(type(r["level"])), r["level"]))))
+        fig, axs = plt.subplots(1, len(axis_metrics), figsize=(4.3 * len(axis_metrics), 3.8), squeeze=False)
+        for ax, metric in zip(axs[0], axis_metrics, strict=True):
+            scale = _scale(metric)
+            for i, ctrl in enumerate(controllers):
+                by = {r["label"]: r["metrics"][metric] for r in rows if r["controller"] == ctrl}
+                xs = np.arange(len(labels)) + (i - len(controllers) / 2) * 0.04
+                ys = np.array([by[lab]["mean"] if lab in by and by[lab]["mean"] is not None else np.nan
+                               for lab in labels], dtype=float)
+                lo = np.array([by[lab].get("ci_low") if lab in by and by[lab].get("ci_low") is not None
+                               else np.nan for lab in labels], dtype=float)
+                hi = np.array([by[lab].get("ci_high") if lab in by and by[lab].get("ci_high") is not None
+                               else np.nan for lab in labels], dtype=float)
+                err = np.nan_to_num(np.vstack([ys - lo, hi - ys]), nan=0.0)
+                ax.errorbar(xs, scale * ys, yerr=scale * np.clip(err, 0.0, None), marker="o", ms=3,
+                            capsize=2, label=ctrl)
+            if metric == "clearance_min":
+                ax.axhline(0.0, color="k", lw=0.8)
+                finite = [scale * r["metrics"][metric]["mean"] for r in rows
+                          if r["metrics"][metric]["mean"] is not None]
+                if finite:
+                    lo_, hi_ = np.percentile(finite, [10, 100])
+                    ax.set_ylim(min(lo_, 0.0) - 10.0, hi_ + 10.0)  # robust: outliers go off-scale
+            ax.set_xticks(range(len(labels)), labels, rotation=20, fontsize=8)
+            ax.set_title(SWEEP_HEADERS.get(metric, metric))
+            ax.grid(alpha=0.3)
+        axs[0, 0].legend(fontsize=7)
+        fig.suptitle(f"{axis} (mean, 95 % interval; clearance axis clipped at the 10th percentile)")
+        fig.tight_layout()
+        p = out / f"axis_{axis}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        written.append(p)
+    conds = list(dict.fromkeys(r["condition"] for r in results))
+    for metric in heatmap_metrics:
+        written.append(_heatmap(results, controllers, conds, metric, out / f"heatmap_{metric}.png"))
+    return written
+
+
+def _heatmap(results: list[dict[str, Any]], controllers: Sequence[str], conds: list[str], metric: str,
+             path: Path) -> Path:
+    """Controller × condition, annotated with the value; a diverging scale around 0 for
+    clearance (red: through the wall), a sequential one for the others, both clipped at robust
+    percentiles so a few metre-scale failures do not flatten the millimetre differences."""
+    from matplotlib.colors import TwoSlopeNorm
+
+    plt = _pyplot()
+    scale = _scale(metric)
+    grid = np.full((len(controllers), len(conds)), np.nan)
+    for r in results:
+        mean = r["metrics"][metric]["mean"]
+        if mean is not None and r["controller"] in controllers:
+            grid[list(controllers).index(r["controller"]), conds.index(r["condition"])] = scale * mean
+    finite = grid[np.isfinite(grid)]
+    fig, ax = plt.subplots(figsize=(max(7, 0.75 * len(conds)), 0.5 * len(controllers) + 2.2))
+    if finite.size:
+        if metric == "clearance_min":
+            lo = min(float(np.percentile(finite, 10)), -1.0)
+            hi = max(float(np.percentile(finite, 100)), 1.0)
+            im = ax.imshow(np.clip(grid, lo, hi), aspect="auto", cmap="RdBu",
+                           norm=TwoSlopeNorm(vcenter=0.0, vmin=lo, vmax=hi))
+        else:
+            hi = max(float(np.percentile(finite, 90)), 1e-9)
+            cmap = "Reds" if metric.endswith("_pct") else "viridis"
+            im = ax.imshow(np.clip(grid, 0.0 if metric.endswith("_pct") else None, hi), aspect="auto",
+                           cmap=cmap, vmin=0.0 if metric.endswith("_pct") else None, vmax=hi)
+        fig.colorbar(im, ax=ax, label=SWEEP_HEADERS.get(metric, metric) + " (colour clipped)")
+        for i in range(grid.shape[0]):
+            for j in range(grid.shape[1]):
+                if np.isfinite(grid[i, j]):
+                    v = grid[i, j]
+                    ax.text(j, i, f"{v:.0f}" if abs(v) >= 100 else f"{v:.1f}", ha="center", va="center",
+                            fontsize=6.5, color="k")
+    ax.set_xticks(range(len(conds)), conds, rotation=60, ha="right", fontsize=7)
+    ax.set_yticks(range(len(controllers)), list(controllers), fontsize=8)
+    ax.set_title(f"{SWEEP_HEADERS.get(metric, metric)} (mean over the initial conditions)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def comparison_plot(result: EvaluationResult, case: Case, path: Path) -> Path:
+    """Lateral error over time of every label on one case (multi-IC: mean |e_lat| over the ICs)."""
+    plt = _pyplot()
+    env = case.make_env()
+    p = env.unwrapped.params
+    env.close()
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    for label in result.labels:
+        recs = result.records(case.name, label)
+        if not recs or not recs[0].series:
+            continue
+        t = recs[0].series["t"]
+        y = (np.mean([np.abs(r.series["e_lat"]) for r in recs], axis=0) if case.multi
+             else recs[0].series["e_lat"])
+        ax.plot(t, y, lw=1.2, label=label)
+    for s in ((1,) if case.multi else (1, -1)):
+        ax.axhline(s * p.d_safe, color="k", ls="--", lw=0.8)
+        ax.axhline(s * p.wall_clearance, color="r", ls=":", lw=0.8)
+    lim = 2.5 * p.wall_clearance
+    ax.set_ylim(-0.01 if case.multi else -lim, lim)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("mean |e_lat| over the ICs [m]" if case.multi else "e_lat [m]")
+    ax.set_title(f"{case.name}: lateral error (dashed: ±d_safe, dotted: wall clearance; clipped at "
+                 f"±{lim:.2f} m)", fontsize=9)
+    ax.legend(fontsize=7, ncol=3)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

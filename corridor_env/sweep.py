@@ -1,0 +1,143 @@
+"""Robustness sweep: plant mismatch, speeds and curving aisles, every controller, paired seeds.
+
+One axis at a time around a base condition (the recovery line's path, 0.5 m/s, nominal plant):
+
+* ``payload``: 0, 100, 200, 300 kg (inertia spread over the footprint, :mod:`corridor_env.plant`);
+* ``disturbance``: none, constant 5 N·m on both wheels, white 5 N·m (σ) per wheel, both;
+* ``delay``: 0, 1, 2, 3 samples of input delay;
+* ``noise``: none, low (2 mm, 5 mrad, 0.01 m/s, 0.01 rad/s), high (5 mm, 10 mrad, 0.02, 0.02);
+* ``speed``: 0.08, 0.5, 1.0, 1.5 m/s on the line;
+* ``aisle``: ``s_curve``, ``aisle_turn``, ``lane_change`` (the corridor follows the path).
+
+Each (condition, controller) cell runs ``n_ic`` seeded episodes: seed s draws e_lat,0 ~ U(±0.10 m),
+e_psi,0 ~ U(±0.05 rad) and the plant's random effects from the env's RNG, the same for every
+controller, so comparisons are paired. The controllers keep the nominal model [1.19].
+
+Episodes run through :func:`corridor_env.evaluation.evaluate` (one evaluation path for the whole
+project), one joblib task per (condition, controller), on joblib's current backend.
+Statistics: :func:`corridor_env.metrics.summarise` (sample std, Student-t intervals for unbounded
+metrics, bootstrap intervals for percentages). Tables and plots: :mod:`corridor_env.report`.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from corridor_env.evaluation import Case, EvaluationResult, PolicySpec, evaluate
+from corridor_env.metrics import PERCENT_KEYS, summarise
+
+IC_RANGE = (0.10, 0.05)
+BASE_SCENARIO = "recovery_line"
+AXES = ("payload", "disturbance", "delay", "noise", "speed", "aisle")
+METRICS = ("latP95", "latMax", "lonP95", "psiP95", "viol_pct", "collision_pct", "clearance_min",
+           "body_collision_pct", "t_ms", "recovery_s", "fallback_pct")
+TABLE_METRICS = ("latP95", "viol_pct", "clearance_min", "body_collision_pct", "collision_pct", "t_ms")
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One point of the sweep: an axis, its level, and the env keywords that realise it."""
+
+    axis: str
+    level: Any
+    label: str
+    scenario: str = BASE_SCENARIO
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def key(self) -> str:
+        return f"{self.axis}={self.label}"
+
+    @property
+    def signature(self) -> str:
+        """Identical runs share a signature (the base condition appears on every axis)."""
+        return json.dumps([self.scenario, dict(self.env_kwargs)], sort_keys=True)
+
+    def case(self, seeds: Sequence[int], n_samples: int | None) -> Case:
+        """The evaluation case of this condition: one episode per seed."""
+        kw: dict[str, Any] = {**self.env_kwargs, "initial_error_range": IC_RANGE}
+        if n_samples is not None:
+            kw["n_samples"] = n_samples
+        return Case(self.signature, self.scenario, kw, tuple((int(s), None) for s in seeds), multi=True,
+                    description=self.key)
+
+
+def _noise(pos: float, head: float, vel: float, yaw: float) -> dict[str, float]:
+    return {"noise_position": pos, "noise_heading": head, "noise_velocity": vel, "noise_yaw_rate": yaw}
+
+
+def conditions(quick: bool = False, axes: Sequence[str] | None = None) -> list[Condition]:
+    """The sweep's conditions, one axis at a time around the base (which appears on every axis)."""
+    if axes is not None:
+        bad = sorted(set(axes) - set(AXES))
+        if bad:
+            raise ValueError(f"axes must be among {AXES}, got {bad}")
+    c: list[Condition] = []
+    payloads = (0.0, 300.0) if quick else (0.0, 100.0, 200.0, 300.0)
+    c += [Condition("payload", m, f"{m:g} kg", env_kwargs={"payload_mass": m} if m else {}) for m in payloads]
+    dist: dict[str, dict[str, float]] = {
+        "none": {}, "bias 5 N·m": {"torque_bias_r": 5.0, "torque_bias_l": 5.0},
+        "noise σ 5 N·m": {"torque_noise_std": 5.0},
+        "bias+noise": {"torque_bias_r": 5.0, "torque_bias_l": 5.0, "torque_noise_std": 5.0}}
+    if quick:
+        dist = {k: dist[k] for k in ("none", "bias+noise")}
+    c += [Condition("disturbance", i, k, env_kwargs=v) for i, (k, v) in enumerate(dist.items())]
+    delays = (0, 2) if quick else (0, 1, 2, 3)
+    c += [Condition("delay", d, f"{d} samples", env_kwargs={"input_delay": d} if d else {}) for d in delays]
+    noise = {"none": {}, "low": _noise(0.002, 0.005, 0.01, 0.01), "high": _noise(0.005, 0.01, 0.02, 0.02)}
+    if quick:
+        noise = {k: noise[k] for k in ("none", "high")}
+    c += [Condition("noise", i, k, env_kwargs=v) for i, (k, v) in enumerate(noise.items())]
+    speeds = (0.08, 1.5) if quick else (0.08, 0.5, 1.0, 1.5)
+    c += [Condition("speed", v, f"{v:g} m/s", env_kwargs={"speed": v} if v != 0.5 else {}) for v in speeds]
+    aisles = ("aisle_turn",) if quick else ("s_curve", "aisle_turn", "lane_change")
+    c += [Condition("aisle", a, a, scenario=a) for a in aisles]
+    if axes is not None:
+        c = [x for x in c if x.axis in axes]
+    return c
+
+
+def run_sweep(conds: Sequence[Condition], controllers: Mapping[str, str | PolicySpec | Any],
+              seeds: Sequence[int], n_samples: int | None = None, n_jobs: int = -1,
+              progress: bool = True) -> EvaluationResult:
+    """Every (unique condition, controller) cell through :func:`evaluate`, series dropped."""
+    unique = list({c.signature: c for c in reversed(list(conds))}.values())[::-1]
+    cases = [c.case(seeds, n_samples) for c in unique]
+    return evaluate(dict(controllers), cases, n_jobs=n_jobs, seed=0, progress=progress, keep_series=False)
+
+
+def aggregate(result: EvaluationResult, conds: Sequence[Condition]) -> tuple[list[dict[str, Any]],
+                                                                             list[dict[str, Any]]]:
+    """``(results, episodes)`` of robustness.json: one results entry per (condition, controller)
+    with :func:`summarise` of each metric, and every episode's record, per condition."""
+    results, episodes = [], []
+    for c in conds:
+        for label in result.labels:
+            recs = result.records(c.signature, label)
+            metrics = []
+            for r in recs:
+                m = dict(r.metrics)
+                m["fallback_pct"] = 0.0 if r.fallback_pct is None else r.fallback_pct
+                metrics.append(m)
+            entry = {"axis": c.axis, "level": c.level, "label": c.label, "condition": c.key,
+                     "controller": label, "n_episodes": len(recs), "n_errors": 0,
+                     "metrics": {k: summarise((m.get(k) for m in metrics), bounded=k in PERCENT_KEYS)
+                                 for k in METRICS}}
+            results.append(entry)
+            episodes.append({"condition": c.key, "controller": label,
+                             "episodes": [{"seed": r.seed, "metrics": m, "initial": list(r.initial),
+                                           "plant": r.plant} for r, m in zip(recs, metrics, strict=True)]})
+    return results, episodes
+
+
+def write_outputs(doc: dict[str, Any], out: Path) -> None:
+    """``robustness.md`` and the plots of a robustness.json document."""
+    from corridor_env.report import plot_sweep, sweep_markdown
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "robustness.md").write_text(sweep_markdown(doc["results"], doc["meta"], TABLE_METRICS))
+    plot_sweep(doc["results"], doc["meta"]["controllers"], out)

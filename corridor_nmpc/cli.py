@@ -1,0 +1,435 @@
+"""The ``corridor-nmpc`` command: a thin layer of arguments over the library.
+
+::
+
+    corridor-nmpc reproduce --out results/paper          # the paper's simulation study
+    corridor-nmpc compare --scenario recovery_line --controllers nmpc_improved kanayama_tl rl_ppo
+    corridor-nmpc robustness --out results/robustness --quick
+    corridor-nmpc train ...                               # RL baselines (rl-zoo3)
+    corridor-nmpc bench env | solvers | rl                # side-by-side benchmarks
+
+Every subcommand is arguments -> :mod:`controllers.registry` -> :func:`corridor_env.evaluation.evaluate`
+-> :mod:`corridor_env.report`. Bad arguments exit with status 2 and a message naming the flag,
+before any work starts. Works from any directory (shipped models come from the package data).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+logger = logging.getLogger("corridor_nmpc")
+
+COMPARE_DEFAULT_SCENARIOS = ("recovery_line", "recovery_circle", "multi_ic_line", "multi_ic_circle",
+                             "multi_ic_line_alpha0")
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Help with the docstrings' layout and every flag's default (unless its help gives it)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if ("default" not in text and action.default not in (None, False, argparse.SUPPRESS)
+                and action.option_strings):
+            text += " (default: %(default)s)"
+        return text
+
+
+# ---------------------------------------------------------------------------- argument types
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _jobs(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if value == 0 or value < -1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer or -1 (all cores), got {value}")
+    return value
+
+
+def _samples(text: str) -> int:
+    value = _positive_int(text)
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"must be at least 2 (the initial state and one step), got {value}")
+    return value
+
+
+def _out_dir(parser: argparse.ArgumentParser, path: Path, flag: str = "--out") -> Path:
+    """An output directory that is not an existing file, created before any work."""
+    if path.exists() and not path.is_dir():
+        parser.error(f"{flag} {path}: exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        parser.error(f"{flag} {path}: cannot create it ({exc.strerror})")
+    return path
+
+
+def _check_scenarios(parser: argparse.ArgumentParser, names: Sequence[str], flag: str) -> None:
+    from corridor_env.scenarios import MULTI_IC_STUDIES, SCENARIOS
+
+    known = list(SCENARIOS) + list(MULTI_IC_STUDIES)
+    bad = [n for n in names if n not in known]
+    if bad:
+        parser.error(f"{flag}: unknown scenario(s) {bad}; choose from {known}")
+
+
+def _rl_names(parser: argparse.ArgumentParser, dirs: Sequence[Path] | None) -> dict[str, str]:
+    """``{"rl_<dir name>": path}`` of ``--rl`` directories, each checked."""
+    from controllers.rl import is_model_dir
+
+    out: dict[str, str] = {}
+    for d in dirs or ():
+        if not d.is_dir() or not is_model_dir(d):
+            parser.error(f"--rl {d}: not a model directory")
+        name = f"rl_{d.resolve().name}"
+        while name in out:
+            name += "_"
+        out[name] = str(d.resolve())
+    return out
+
+
+def _solver_choices() -> tuple[str, ...]:
+    from controllers.solvers import SOLVERS
+
+    return tuple(SOLVERS)
+
+
+# ---------------------------------------------------------------------------- reproduce
+def _add_reproduce(sub: Any) -> None:
+    p = sub.add_parser("reproduce", formatter_class=_Formatter,
+                       help="the paper's simulation study: every scenario with the paper's controllers",
+                       description="Run every table of the paper's simulation study (nominal, recovery, "
+                       "hardware conditions, multi-IC) with the NMPC variants the paper ran on it; write "
+                       "tables.json ({scenario: {controller: metrics | null}}, multi-IC as mean/std, "
+                       "null = N/A), tables.md, runs.json and one figure per table.")
+    p.add_argument("--out", type=Path, default=Path("results/paper"), help="output directory")
+    p.add_argument("--jobs", "--n-jobs", dest="jobs", type=_jobs, default=2,
+                   help="parallel worker processes (-1: all cores)")
+    p.add_argument("--solver", default="sqp", choices=_solver_choices(),
+                   help="NMPC solver (sqp: the fast default; ipopt: the paper's settings)")
+    p.add_argument("--only", nargs="+", default=None, metavar="TABLE",
+                   help="restrict to these tables (e.g. recovery_line multi_ic_circle)")
+    p.add_argument("--n-samples", type=_samples, default=None,
+                   help="shorten every episode to this many samples (smoke runs; not the paper's study)")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.set_defaults(func=_reproduce)
+
+
+def _reproduce(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from corridor_env.costs import VARIANTS
+    from corridor_env.evaluation import PAPER_TABLES, PolicySpec, evaluate, paper_pairs
+
+    tables = list(PAPER_TABLES)
+    if args.only:
+        bad = sorted(set(args.only) - set(PAPER_TABLES))
+        if bad:
+            parser.error(f"--only: unknown table(s) {bad}; choose from {list(PAPER_TABLES)}")
+        tables = [t for t in PAPER_TABLES if t in args.only]
+    out = _out_dir(parser, args.out)
+    policies = {v: PolicySpec(f"nmpc_{v}", overrides={"solver": args.solver}) for v in VARIANTS}
+    result = evaluate(policies, tables, n_jobs=args.jobs, n_samples=args.n_samples,
+                      only={t: l for t, l in paper_pairs().items() if t in tables})
+    result.meta["command"] = "corridor-nmpc reproduce " + " ".join(args.argv)
+    result.meta["solver"] = args.solver
+    result.save(out, figures=not args.no_figures, title="Reproduced simulation study",
+                columns=None)
+    md = (out / "tables.md").read_text().replace(
+        "# Reproduced simulation study\n", f"# Reproduced simulation study\n\nSolver: `{args.solver}`.\n", 1)
+    (out / "tables.md").write_text(md)
+    logger.info("%d episodes in %.1f s on %d workers; results in %s", len(result.episodes),
+                result.wall_time_s, args.jobs, out)
+    sys.stdout.write(md)
+    return 0
+
+
+# ---------------------------------------------------------------------------- compare
+def _add_compare(sub: Any) -> None:
+    p = sub.add_parser("compare", formatter_class=_Formatter,
+                       help="every controller (NMPC, Kanayama, RL) on the same scenarios",
+                       description="Evaluate controllers by registry name on scenarios or multi-IC studies; "
+                       "write tables.json (per scenario and controller: metrics, <metric>_std for "
+                       "multi-IC, infeasible_start, fallback_pct, action_ms, never_recovered, "
+                       "n_episodes), tables.md with notes, runs.json and e_lat_<scenario>.png.")
+    p.add_argument("--scenario", action="append", default=None, metavar="NAME",
+                   help="scenario or multi-IC study (repeatable; default: "
+                   + ", ".join(COMPARE_DEFAULT_SCENARIOS) + ")")
+    p.add_argument("--controllers", nargs="+", default=None, metavar="NAME",
+                   help="controller names (default: every registered one; see corridor-nmpc list)")
+    p.add_argument("--rl", action="append", type=Path, default=None, metavar="DIR",
+                   help="an extra RL model directory, named rl_<dir name> (repeatable)")
+    p.add_argument("--nmpc-solver", default=None, choices=_solver_choices(),
+                   help="solver of every NMPC controller (default: the NMPC default)")
+    p.add_argument("--n-samples", type=_samples, default=None, help="override the episode length (quick runs)")
+    p.add_argument("--n-jobs", type=_jobs, default=2, help="parallel worker processes (-1: all cores)")
+    p.add_argument("--seed", type=int, default=0, help="episode seed")
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.set_defaults(func=_compare)
+
+
+def _compare(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from controllers.registry import CONTROLLERS, NMPC_NAMES
+    from corridor_env.evaluation import PolicySpec, cases_of, evaluate
+    from corridor_env.report import COMPARISON_COLUMNS, comparison_plot
+
+    scenarios = args.scenario or list(COMPARE_DEFAULT_SCENARIOS)
+    _check_scenarios(parser, scenarios, "--scenario")
+    rl = _rl_names(parser, args.rl)
+    available = list(CONTROLLERS) + list(rl)
+    names = args.controllers or available
+    bad = [c for c in names if c not in available]
+    if bad:
+        parser.error(f"--controllers: unknown controller(s) {bad}; available: {available}")
+    out = _out_dir(parser, args.out)
+    policies: dict[str, Any] = {}
+    for name in names:
+        if name in rl:
+            policies[name] = PolicySpec(rl[name])
+        elif name in NMPC_NAMES and args.nmpc_solver:
+            policies[name] = PolicySpec(name, overrides={"solver": args.nmpc_solver})
+        else:
+            policies[name] = name
+    result = evaluate(policies, scenarios, n_jobs=args.n_jobs, seed=args.seed, n_samples=args.n_samples)
+    command = "corridor-nmpc compare " + " ".join(args.argv)
+    result.meta["command"] = command
+    header = (f"Command: `{command}`  \nWall time {result.wall_time_s:.0f} s on {args.n_jobs} processes. "
+              "action_ms: median compute per action (NMPC solve, network inference, control law), noisy "
+              "on a shared machine. collision%: samples with the centre's |e_lat| beyond the wall "
+              "clearance (0.10 m); clearance_min / body_collision%: the rectangular body's smallest wall "
+              "distance and samples with the body through a wall.")
+    result.save(out, figures=False, title="Controller comparison", columns=COMPARISON_COLUMNS, header=header)
+    for case in cases_of(scenarios, args.n_samples):
+        comparison_plot(result, case, out / f"e_lat_{case.name}.png")
+    sys.stdout.write((out / "tables.md").read_text())
+    return 0
+
+
+# ---------------------------------------------------------------------------- robustness
+def _add_robustness(sub: Any) -> None:
+    from corridor_env.sweep import AXES
+
+    p = sub.add_parser("robustness", formatter_class=_Formatter,
+                       help="robustness sweep: plant mismatch, speeds, aisles; every controller",
+                       description="One axis at a time around the base condition (recovery line path at "
+                       "0.5 m/s, nominal plant); n-ic seeded initial conditions per cell, paired across "
+                       "controllers. Writes robustness.json (meta, conditions, results, episodes), "
+                       "robustness.md and the plots. See corridor_env.sweep.")
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--quick", action="store_true", help="tiny grid (under a minute)")
+    p.add_argument("--n-ic", type=_positive_int, default=None,
+                   help="seeded initial conditions per cell (default 50; 3 with --quick)")
+    p.add_argument("--n-samples", type=_samples, default=None,
+                   help="episode length in samples (default: the scenario's; 40 with --quick)")
+    p.add_argument("--controllers", nargs="+", default=None, metavar="NAME",
+                   help="subset of controller names (default: all NMPC variants, kanayama, shipped RL models)")
+    p.add_argument("--axes", nargs="+", default=None, choices=AXES, help="subset of the axes")
+    p.add_argument("--models", type=Path, default=None,
+                   help="directory of RL model directories to include (default: the shipped models)")
+    p.add_argument("--n-jobs", type=_jobs, default=-1, help="parallel workers (-1: all cores or cluster workers)")
+    p.add_argument("--replot", action="store_true",
+                   help="only rewrite robustness.md and the plots from OUT/robustness.json")
+    p.add_argument("--backend", default="loky", choices=("loky", "dask", "ray"),
+                   help="joblib backend (dask/ray: a cluster engine, see README)")
+    p.set_defaults(func=_robustness)
+
+
+def _robustness(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from controllers.registry import KANAYAMA_NAMES, NMPC_NAMES, shipped_models
+    from controllers.rl import is_model_dir
+    from corridor_env.sweep import IC_RANGE, aggregate, conditions, run_sweep, write_outputs
+
+    if args.replot:
+        path = args.out / "robustness.json"
+        if not path.is_file():
+            parser.error(f"--replot: {path} does not exist")
+        doc = json.loads(path.read_text())
+        write_outputs(doc, args.out)
+        return 0
+    if args.models is not None:
+        if not args.models.is_dir():
+            parser.error(f"--models {args.models}: no such directory")
+        rl = {f"rl_{d.name}": str(d) for d in sorted(args.models.iterdir()) if d.is_dir() and is_model_dir(d)}
+    else:
+        rl = {k: str(v) for k, v in shipped_models().items()}
+    known = list(NMPC_NAMES) + ["kanayama"] + list(KANAYAMA_NAMES)[1:] + list(rl)
+    if args.quick:
+        default = ["nmpc_improved", "nmpc_footprint", "kanayama"]
+    else:
+        default = list(NMPC_NAMES) + ["kanayama"] + list(rl)
+    names = args.controllers or default
+    bad = [c for c in names if c not in known]
+    if bad:
+        where = f" in {args.models}" if args.models is not None else ""
+        parser.error(f"--controllers: unknown controller(s) {bad}; known{where}: {known}")
+    n_ic = args.n_ic or (3 if args.quick else 50)
+    n_samples = args.n_samples or (40 if args.quick else None)
+    conds = conditions(args.quick, args.axes)
+    if not conds:
+        parser.error(f"--axes: no condition on axes {args.axes}")
+    out = _out_dir(parser, args.out)
+    policies = {n: rl[n] if n in rl else n for n in names}
+    seeds = list(range(n_ic))
+    t0 = time.perf_counter()
+    with _backend(args.backend, parser):
+        result = run_sweep(conds, policies, seeds, n_samples, args.n_jobs)
+    results, episodes = aggregate(result, conds)
+    meta = {"command": "corridor-nmpc robustness " + " ".join(args.argv), "quick": args.quick, "n_ic": n_ic,
+            "n_samples": n_samples, "ic_range": list(IC_RANGE), "controllers": names, "rl_models": rl,
+            "seeds": seeds, "wall_time_s": time.perf_counter() - t0, "n_jobs": args.n_jobs,
+            "backend": args.backend}
+    doc = {"meta": meta,
+           "conditions": [{"axis": c.axis, "level": c.level, "label": c.label, "key": c.key,
+                           "scenario": c.scenario, "env_kwargs": dict(c.env_kwargs)} for c in conds],
+           "results": results, "episodes": episodes}
+    (out / "robustness.json").write_text(json.dumps(doc, indent=1, default=float) + "\n")
+    write_outputs(doc, out)
+    logger.info("wrote %s, robustness.md and plots in %.1f s", out / "robustness.json", meta["wall_time_s"])
+    return 0
+
+
+class _backend:
+    """joblib backend context: loky (local processes), dask or ray."""
+
+    def __init__(self, name: str, parser: argparse.ArgumentParser) -> None:
+        self.name, self.parser, self._ctx = name, parser, None
+
+    def __enter__(self) -> None:
+        import joblib
+
+        if self.name == "dask":
+            try:
+                from dask.distributed import Client
+            except ImportError:
+                self.parser.error("--backend dask: install dask[distributed] (pip install 'corridor-nmpc[cluster]')")
+            self._client = Client(processes=True)
+        elif self.name == "ray":
+            try:
+                from ray.util.joblib import register_ray
+            except ImportError:
+                self.parser.error("--backend ray: install ray (pip install 'corridor-nmpc[cluster]')")
+            register_ray()
+        self._ctx = joblib.parallel_config(backend=self.name)
+        self._ctx.__enter__()
+
+    def __exit__(self, *exc: Any) -> None:
+        assert self._ctx is not None
+        self._ctx.__exit__(*exc)
+        client = getattr(self, "_client", None)
+        if client is not None:
+            client.close()
+
+
+# ---------------------------------------------------------------------------- train / bench / list
+def _add_train(sub: Any) -> None:
+    p = sub.add_parser("train", add_help=False, help="train an RL baseline (rl-zoo3; see corridor_nmpc.training)")
+    p.add_argument("rest", nargs=argparse.REMAINDER)
+    p.set_defaults(func=_train)
+
+
+def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    try:
+        from corridor_nmpc.training import main as train_main
+    except ImportError as exc:
+        parser.error(f"train: {exc}")
+    return int(train_main(list(args.rest)))
+
+
+_BENCHES: dict[str, tuple[str, str]] = {
+    "env": ("corridor_nmpc.bench_env", "env.step through gym.make against Pendulum-v1"),
+    "solvers": ("corridor_nmpc.bench_solvers", "every NMPC variant x solver, side by side"),
+    "rl": ("corridor_nmpc.bench_rl", "PPO training throughput against Pendulum-v1"),
+}
+
+
+def _add_bench(sub: Any) -> None:
+    p = sub.add_parser("bench", add_help=False, help="benchmarks: " + ", ".join(
+        f"{k} ({v[1]})" for k, v in _BENCHES.items()))
+    p.add_argument("which", nargs="?", choices=tuple(_BENCHES), help="benchmark to run")
+    p.add_argument("rest", nargs=argparse.REMAINDER)
+    p.set_defaults(func=_bench)
+
+
+def _bench(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    import importlib
+
+    if args.which is None:
+        parser.error("bench: choose one of " + ", ".join(_BENCHES))
+    module = importlib.import_module(_BENCHES[args.which][0])
+    return int(module.main(list(args.rest)))
+
+
+def _add_list(sub: Any) -> None:
+    p = sub.add_parser("list", formatter_class=_Formatter, help="list controllers, scenarios and suites")
+    p.set_defaults(func=_list)
+
+
+def _list(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from controllers.registry import CONTROLLERS
+    from corridor_env.evaluation import SUITES
+    from corridor_env.scenarios import MULTI_IC_STUDIES, SCENARIOS
+
+    sys.stdout.write("controllers: " + " ".join(CONTROLLERS) + "\n")
+    sys.stdout.write("scenarios:   " + " ".join(list(SCENARIOS) + list(MULTI_IC_STUDIES)) + "\n")
+    sys.stdout.write("suites:      " + " ".join(f"{k} ({', '.join(v)})" for k, v in SUITES.items()) + "\n")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``corridor-nmpc`` argument parser."""
+    from corridor_nmpc import __version__
+
+    parser = argparse.ArgumentParser(prog="corridor-nmpc", description=__doc__, formatter_class=_Formatter)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for add in (_add_reproduce, _add_compare, _add_robustness, _add_train, _add_bench, _add_list):
+        add(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``corridor-nmpc``; returns the exit status (2 for bad arguments)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(message)s")
+    args.argv = argv[argv.index(args.command) + 1:]
+    sub_parser = _subparser(parser, args.command)
+    func: Callable[[argparse.Namespace, argparse.ArgumentParser], int] = args.func
+    return func(args, sub_parser)
+
+
+def _subparser(parser: argparse.ArgumentParser, name: str) -> argparse.ArgumentParser:
+    for action in parser._actions:  # noqa: SLF001 - argparse keeps subparsers here
+        if isinstance(action, argparse._SubParsersAction):  # noqa: SLF001
+            return action.choices[name]
+    raise RuntimeError("no subparsers")  # pragma: no cover
+
+
+def script(command: str) -> Callable[[Sequence[str] | None], int]:
+    """``main`` of one subcommand, for the thin wrappers in ``scripts/``."""
+    def run(argv: Sequence[str] | None = None) -> int:
+        return main([command, *(sys.argv[1:] if argv is None else argv)])
+    return run
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

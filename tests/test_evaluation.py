@@ -1,0 +1,173 @@
+"""corridor_env.evaluation: any policy on a suite in one call, equal to run_episode."""
+
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import corridor_env  # noqa: F401
+from corridor_env.evaluation import (
+    AISLE_TABLES,
+    PAPER_TABLES,
+    SUITES,
+    Case,
+    PolicySpec,
+    case_of,
+    cases_of,
+    evaluate,
+    paper_pairs,
+)
+from corridor_env.metrics import METRIC_KEYS
+from corridor_env.runner import run_episode
+from corridor_env.scenarios import MULTI_IC_PAIRS, SCENARIOS
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class ProportionalPolicy:
+    """A user's own controller, defined outside the project: feed-forward torque plus a
+    proportional lateral correction, from the global observation alone."""
+
+    def __init__(self, env: gym.Env, gain: float = 40.0) -> None:
+        self.limit = env.unwrapped.params.torque_limit
+        self.gain = gain
+        self.calls = 0
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        self.calls += 1
+        obs = np.asarray(observation, dtype=np.float64)
+        e_lat = obs[3]
+        tau_r, tau_l = obs[6 + 5], obs[6 + 6]
+        tau = np.array([tau_r - self.gain * e_lat, tau_l + self.gain * e_lat]) / self.limit
+        return np.clip(tau, -1.0, 1.0).astype(np.float32), state
+
+
+def test_user_policy_metrics_equal_run_episode():
+    result = evaluate({"mine": ProportionalPolicy}, ["recovery_line"], n_samples=60, progress=False)
+    env = gym.make("CorridorTracking-v0", scenario="recovery_line", n_samples=60)
+    direct = run_episode(env, ProportionalPolicy(env), seed=0)
+    got = result.tables["recovery_line"]["mine"]
+    assert set(got) == set(direct.metrics)
+    for key, value in direct.metrics.items():
+        if key == "t_ms":  # wall time of predict, measured anew
+            continue
+        assert got[key] == value, key
+    [rec] = result.episodes
+    assert rec.case == "recovery_line" and rec.label == "mine" and rec.seed == 0
+    assert rec.first_status is None and not rec.infeasible_start  # no last_info: nothing reported
+    np.testing.assert_array_equal(rec.series["e_lat"], direct.log.e_lat)
+
+
+def test_parallel_equals_serial_and_names_resolve():
+    policies = {"improved": "nmpc_improved", "ktl": "kanayama_tl", "mine": ProportionalPolicy}
+    a = evaluate(policies, ["recovery_circle", "multi_ic_line"], n_samples=15, progress=False)
+    b = evaluate(policies, ["recovery_circle", "multi_ic_line"], n_samples=15, n_jobs=2, progress=False)
+    assert [(r.case, r.label, r.index) for r in a.episodes] == [(r.case, r.label, r.index) for r in b.episodes]
+    for ra, rb in zip(a.episodes, b.episodes, strict=True):
+        for key in METRIC_KEYS:
+            if key != "t_ms":
+                assert ra.metrics[key] == rb.metrics[key], (ra.case, ra.label, key)
+    multi = a.tables["multi_ic_line"]["ktl"]
+    assert set(multi) >= set(METRIC_KEYS) and all(set(v) == {"mean", "std"} for v in multi.values())
+    assert len(a.records("multi_ic_line", "mine")) == len(MULTI_IC_PAIRS)
+
+
+def test_na_rule_and_only():
+    result = evaluate({"hard": "nmpc_hard", "standard": "nmpc_standard"}, ["recovery_line", "nominal_line"],
+                      n_samples=8, only={"nominal_line": ["standard"]}, progress=False)
+    assert result.tables["recovery_line"]["hard"] is None  # infeasible first step: the paper's N/A
+    assert result.tables["recovery_line"]["standard"] is not None
+    assert list(result.tables["nominal_line"]) == ["standard"]
+    summary = result.summary("recovery_line", "hard")
+    assert summary["infeasible_start"] == 1 and summary["fallback_pct"] > 0
+    md = result.to_markdown()
+    assert "| hard | N/A" in md
+
+
+def test_suites_are_the_scenario_data():
+    assert SUITES["paper"] == PAPER_TABLES and SUITES["aisles"] == AISLE_TABLES
+    paper = cases_of("paper")
+    assert [c.name for c in paper] == list(PAPER_TABLES)
+    multi = [c for c in paper if c.multi]
+    assert {c.name for c in multi} == {"multi_ic_line", "multi_ic_circle", "multi_ic_line_alpha0"}
+    assert all(len(c.episodes) == len(MULTI_IC_PAIRS) for c in multi)
+    assert case_of("multi_ic_line_alpha0").env_kwargs == {"angle": 0.0}
+    pairs = paper_pairs()
+    assert pairs["hardware_line"] == list(SCENARIOS["hardware_line"].controllers)
+    assert [c.name for c in cases_of("aisles", n_samples=10)] == list(AISLE_TABLES)
+    assert cases_of("aisles", n_samples=10)[0].n_samples == 10
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"policies": {}}, "policies"),
+    ({"policies": {"x": "nmpc_nope"}}, "nmpc_nope"),
+    ({"policies": {"x": 3}}, "policy"),
+    ({"suite": ["nope"]}, "scenario"),
+    ({"suite": []}, "suite"),
+    ({"n_jobs": 0}, "n_jobs"),
+    ({"seed": -1}, "seed"),
+    ({"n_samples": 1}, "n_samples"),
+    ({"only": {"nope": ["x"]}}, "only"),
+])
+def test_bad_arguments_name_the_parameter(kwargs, match):
+    args = {"policies": {"x": "kanayama"}, "suite": ["recovery_line"], **kwargs}
+    policies, suite = args.pop("policies"), args.pop("suite")
+    with pytest.raises((ValueError, TypeError), match=match):
+        evaluate(policies, suite, progress=False, **args)
+
+
+def test_case_objects_and_seeds():
+    case = Case("seeded", "recovery_line", {"initial_error_range": (0.1, 0.05), "n_samples": 5},
+                ((0, None), (1, None), (2, None)), multi=True)
+    result = evaluate({"k": "kanayama_tl"}, [case], seed=10, progress=False)
+    seeds = [r.seed for r in result.episodes]
+    assert seeds == [10, 11, 12]
+    starts = {r.initial for r in result.episodes}
+    assert len(starts) == 3  # each seed draws its own initial errors
+    again = evaluate({"k": PolicySpec("kanayama_tl")}, [case], seed=10, progress=False)
+    assert [r.initial for r in again.episodes] == [r.initial for r in result.episodes]
+    with pytest.raises(ValueError, match="scenario"):
+        Case("x", "nope")
+    with pytest.raises(ValueError, match="overrides"):
+        PolicySpec(ProportionalPolicy, overrides={"a": 1})
+
+
+def test_save_writes_tables_runs_and_figures(tmp_path):
+    result = evaluate({"improved": "nmpc_improved", "hard": "nmpc_hard"}, ["recovery_line", "multi_ic_circle"],
+                      n_samples=12, n_jobs=2, progress=False)
+    out = result.save(tmp_path / "ev")
+    tables = json.loads((out / "tables.json").read_text())
+    assert tables == json.loads(json.dumps(result.tables))
+    runs = json.loads((out / "runs.json").read_text())["runs"]
+    assert len(runs) == 2 * (1 + len(MULTI_IC_PAIRS))
+    assert all(not r["first_success"] and r["infeasible_start"] for r in runs if r["controller"] == "hard")
+    assert (out / "recovery_line.png").stat().st_size > 1000 and (out / "multi_ic_circle.png").is_file()
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ValueError, match="out"):
+        result.save(tmp_path / "file")
+
+
+def test_paper_suite_reproduces_the_published_tables():
+    """evaluate on the paper suite gives the published cells (docs/paper/tables.json) to 1e-6."""
+    published = json.loads((ROOT / "docs/paper/tables.json").read_text())
+    result = evaluate({"improved": "nmpc_improved"}, "paper", n_jobs=2, progress=False)
+    tables = result.tables
+    compared = 0
+    for case, row in published.items():
+        if "improved" not in row:
+            continue
+        ref, got = row["improved"], tables[case]["improved"]
+        for key, value in ref.items():
+            if key == "t_ms":
+                continue
+            if isinstance(value, dict):
+                for stat in ("mean", "std"):
+                    assert got[key][stat] == pytest.approx(value[stat], abs=1e-6), (case, key, stat)
+            elif value is None:
+                assert got[key] is None, (case, key)
+            else:
+                assert got[key] == pytest.approx(value, abs=1e-6), (case, key)
+            compared += 1
+    assert compared > 50
