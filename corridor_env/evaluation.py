@@ -210,7 +210,8 @@ def _run_task(case: Case, label: str, factory: PolicyFactory, env_kwargs: Mappin
                 first_status=str(info[0].get("status")) if info else None,
                 first_success=bool(info[0].get("success")) if info else None,
                 infeasible_start=infeasible_start(info),
-                fallback_steps=dict(Counter(str(i.get("fallback_source")) for i in info if i.get("fallback"))),
+                fallback_steps=dict(Counter(str(i.get("fallback_source"))
+                                            for i in info if i.get("fallback"))),
                 fallback_pct=fallback_pct(info),
                 action_ms=float(1e3 * np.median(log.predict_time_s)) if log.predict_time_s.size else 0.0,
                 initial=(float(log.e_lat[0]), float(log.e_psi[0])),
@@ -294,12 +295,14 @@ class EvaluationResult:
         return tables_markdown(self, title=title, columns=columns)
 
     def save(self, directory: str | Path, *, figures: bool = True, title: str = "Evaluation",
-             columns: Sequence[str] | None = None) -> Path:
+             columns: Sequence[str] | None = None, header: str = "") -> Path:
         """Write ``tables.json``, ``tables.md``, ``runs.json`` (every episode) and, with
-        ``figures``, one figure per case; returns the directory."""
+        ``figures``, one figure per case; returns the directory. ``columns``: a comparison table
+        (see :func:`corridor_env.report.save_result`); ``header``: text under the title."""
         from corridor_env.report import save_result
 
-        return save_result(self, Path(directory), figures=figures, title=title, columns=columns)
+        return save_result(self, Path(directory), figures=figures, title=title, columns=columns,
+                           header=header)
 
 
 def evaluate(

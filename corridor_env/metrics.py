@@ -1,4 +1,4 @@
-"""Episode metrics (docs/formulation.md §6), their formats, the N/A rule and the sweep statistics, in one place.
+"""Episode metrics (docs/formulation.md §6), formats, the N/A rule and sweep statistics, in one place.
 
 Over the episode's N_s samples (the initial state included). Boundaries are inclusive up to
 ``corridor_env.params.LENGTH_TOL`` (1e-9 m), as in the env's ``info``, so round-off on a start that

@@ -46,7 +46,8 @@ def _notes(entry: dict[str, Any]) -> list[str]:
     notes = []
     if entry.get("infeasible_start"):
         notes.append(f"**N/A in the paper's sense**: infeasible at the first step in "
-                     f"{entry['infeasible_start']}/{entry['n_episodes']} episodes; numbers are its fallback's")
+                     f"{entry['infeasible_start']}/{entry['n_episodes']} episodes; "
+                     "numbers are its fallback's")
     if entry.get("fallback_pct", 0.0) > 0:
         notes.append(f"fallback on {entry['fallback_pct']:.1f}% of steps")
     if (entry.get("collision_pct") or 0.0) > 0:
@@ -156,7 +157,7 @@ def plot_case(case: Case, records: list[EpisodeRecord], path: Path, labels: Sequ
     by = {lab: rs for lab, rs in by.items() if rs}
     if case.multi:
         fig, axes = plt.subplots(1, len(by), figsize=(4 * len(by), 3.5), sharey=True, squeeze=False)
-        for ax, (lab, rs) in zip(axes[0], by.items(), strict=True):
+        for ax, rs in zip(axes[0], by.values(), strict=True):
             for r in rs:
                 ax.plot(r.series["t"], r.series["e_lat"], lw=0.9)
             for off in (p.d_safe, -p.d_safe):
@@ -177,7 +178,7 @@ def plot_case(case: Case, records: list[EpisodeRecord], path: Path, labels: Sequ
             w = offset_curve(ref_states, heading, off)
             ax.plot(w[:, 0], w[:, 1], style, lw=1.0 if style == "k-" else 0.8)
         ax.plot(ref_states[:, 0], ref_states[:, 1], color="0.5", lw=0.8, label="reference")
-        for lab, rs in by.items():
+        for rs in by.values():
             ax.plot(rs[0].series["x"], rs[0].series["y"], lw=1.2, label=_label(rs))
         zoom = ref_states[: min(n, ZOOM_SAMPLES), :2]
         lo, hi = zoom.min(axis=0) - 0.4, zoom.max(axis=0) + 0.4
@@ -191,7 +192,7 @@ def plot_case(case: Case, records: list[EpisodeRecord], path: Path, labels: Sequ
         ax.legend(fontsize=8)
         for ax, key, unit in ((axes[0, 1], "e_lat", "m"), (axes[1, 0], "e_lon", "m"),
                               (axes[1, 1], "e_psi", "rad")):
-            for lab, rs in by.items():
+            for rs in by.values():
                 ax.plot(rs[0].series["t"], rs[0].series[key], lw=1.2, label=_label(rs))
             if key == "e_lat":
                 for off in (p.d_safe, -p.d_safe):

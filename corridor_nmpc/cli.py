@@ -148,10 +148,8 @@ def _reproduce(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
     result.meta["command"] = "corridor-nmpc reproduce " + " ".join(args.argv)
     result.meta["solver"] = args.solver
     result.save(out, figures=not args.no_figures, title="Reproduced simulation study",
-                columns=None)
-    md = (out / "tables.md").read_text().replace(
-        "# Reproduced simulation study\n", f"# Reproduced simulation study\n\nSolver: `{args.solver}`.\n", 1)
-    (out / "tables.md").write_text(md)
+                header=f"Solver: `{args.solver}`.")
+    md = (out / "tables.md").read_text()
     logger.info("%d episodes in %.1f s on %d workers; results in %s", len(result.episodes),
                 result.wall_time_s, args.jobs, out)
     sys.stdout.write(md)
@@ -175,7 +173,8 @@ def _add_compare(sub: Any) -> None:
                    help="an extra RL model directory, named rl_<dir name> (repeatable)")
     p.add_argument("--nmpc-solver", default=None, choices=_solver_choices(),
                    help="solver of every NMPC controller (default: the NMPC default)")
-    p.add_argument("--n-samples", type=_samples, default=None, help="override the episode length (quick runs)")
+    p.add_argument("--n-samples", type=_samples, default=None,
+                   help="override the episode length (quick runs)")
     p.add_argument("--n-jobs", type=_jobs, default=2, help="parallel worker processes (-1: all cores)")
     p.add_argument("--seed", type=int, default=0, help="episode seed")
     p.add_argument("--out", type=Path, required=True, help="output directory")
@@ -236,11 +235,13 @@ def _add_robustness(sub: Any) -> None:
     p.add_argument("--n-samples", type=_samples, default=None,
                    help="episode length in samples (default: the scenario's; 40 with --quick)")
     p.add_argument("--controllers", nargs="+", default=None, metavar="NAME",
-                   help="subset of controller names (default: all NMPC variants, kanayama, shipped RL models)")
+                   help="subset of controller names "
+                   "(default: all NMPC variants, kanayama, shipped RL models)")
     p.add_argument("--axes", nargs="+", default=None, choices=AXES, help="subset of the axes")
     p.add_argument("--models", type=Path, default=None,
                    help="directory of RL model directories to include (default: the shipped models)")
-    p.add_argument("--n-jobs", type=_jobs, default=-1, help="parallel workers (-1: all cores or cluster workers)")
+    p.add_argument("--n-jobs", type=_jobs, default=-1,
+                   help="parallel workers (-1: all cores or cluster workers)")
     p.add_argument("--replot", action="store_true",
                    help="only rewrite robustness.md and the plots from OUT/robustness.json")
     p.add_argument("--backend", default="loky", choices=("loky", "dask", "ray"),
@@ -315,7 +316,8 @@ class _backend:
             try:
                 from dask.distributed import Client
             except ImportError:
-                self.parser.error("--backend dask: install dask[distributed] (pip install 'corridor-nmpc[cluster]')")
+                self.parser.error("--backend dask: install dask[distributed] "
+                                  "(pip install 'corridor-nmpc[cluster]')")
             self._client = Client(processes=True)
         elif self.name == "ray":
             try:
@@ -336,7 +338,8 @@ class _backend:
 
 # ---------------------------------------------------------------------------- train / bench / list
 def _add_train(sub: Any) -> None:
-    p = sub.add_parser("train", add_help=False, help="train an RL baseline (rl-zoo3; see corridor_nmpc.training)")
+    p = sub.add_parser("train", add_help=False,
+                       help="train an RL baseline (rl-zoo3; see corridor_nmpc.training)")
     p.add_argument("rest", nargs=argparse.REMAINDER)
     p.set_defaults(func=_train)
 

@@ -64,7 +64,10 @@ def test_parallel_equals_serial_and_names_resolve():
     policies = {"improved": "nmpc_improved", "ktl": "kanayama_tl", "mine": ProportionalPolicy}
     a = evaluate(policies, ["recovery_circle", "multi_ic_line"], n_samples=15, progress=False)
     b = evaluate(policies, ["recovery_circle", "multi_ic_line"], n_samples=15, n_jobs=2, progress=False)
-    assert [(r.case, r.label, r.index) for r in a.episodes] == [(r.case, r.label, r.index) for r in b.episodes]
+    def keys(res):
+        return [(r.case, r.label, r.index) for r in res.episodes]
+
+    assert keys(a) == keys(b)
     for ra, rb in zip(a.episodes, b.episodes, strict=True):
         for key in METRIC_KEYS:
             if key != "t_ms":
@@ -135,8 +138,8 @@ def test_case_objects_and_seeds():
 
 
 def test_save_writes_tables_runs_and_figures(tmp_path):
-    result = evaluate({"improved": "nmpc_improved", "hard": "nmpc_hard"}, ["recovery_line", "multi_ic_circle"],
-                      n_samples=12, n_jobs=2, progress=False)
+    result = evaluate({"improved": "nmpc_improved", "hard": "nmpc_hard"},
+                      ["recovery_line", "multi_ic_circle"], n_samples=12, n_jobs=2, progress=False)
     out = result.save(tmp_path / "ev")
     tables = json.loads((out / "tables.json").read_text())
     assert tables == json.loads(json.dumps(result.tables))

@@ -1,0 +1,31 @@
+"""The README's "Evaluate your own controller" example runs and gives sane results."""
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from corridor_env.evaluation import evaluate
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def _example() -> str:
+    text = README.read_text()
+    section = text[text.index("## Evaluate your own controller"):]
+    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+
+
+def test_readme_controller_runs_through_evaluate():
+    code = _example()
+    assert "evaluate(" in code and '"paper"' in code
+    namespace: dict = {}
+    exec(code.split("result = evaluate(")[0], namespace)  # the imports and the class
+    result = evaluate({"mine": namespace["MyController"]}, ["recovery_line", "multi_ic_circle"],
+                      n_samples=120, progress=False)
+    single = result.tables["recovery_line"]["mine"]
+    # it gets back into the corridor and never leaves the aisle
+    assert single["recovery_s"] is not None and single["collision_pct"] == 0.0
+    multi = result.tables["multi_ic_circle"]["mine"]
+    assert multi["collision_pct"]["mean"] < 5.0 and np.isfinite(multi["latP95"]["mean"])
+    assert "## recovery_line" in result.to_markdown()
