@@ -25,8 +25,9 @@ Solver fallbacks: :func:`fallback_pct` over the per-step policy infos.
 
 Across episodes: :func:`aggregate_metrics` (the paper tables' mean ± population std over the ten
 initial conditions), :func:`summarise` (the sweeps' mean, sample std and 95 % interval: Student t
-for unbounded metrics, a seeded bootstrap of the mean for the bounded percentages, so an interval
-never leaves [0, 100]). :func:`infeasible_start` is the paper's N/A rule; :data:`METRIC_FORMATS`,
+for the signed ``clearance_min``, a seeded bootstrap of the mean for the metrics bounded below
+(:data:`BOUNDED_KEYS`), so an interval never leaves the metric's range, e.g. [0, 100] %).
+:func:`infeasible_start` is the paper's N/A rule; :data:`METRIC_FORMATS`,
 :data:`METRIC_UNITS` and :func:`format_metric` are the one definition of how a metric is printed.
 """
 
@@ -46,6 +47,10 @@ METRIC_KEYS: tuple[str, ...] = (
 BODY_METRIC_KEYS: tuple[str, ...] = ("clearance_min", "body_collision_pct")
 #: Metrics that are percentages of samples or steps: bounded to [0, 100].
 PERCENT_KEYS: tuple[str, ...] = ("viol_pct", "collision_pct", "body_collision_pct", "fallback_pct")
+#: Metrics bounded below by 0 (magnitudes, times, percentages): their sweep intervals are
+#: bootstrap intervals, which stay in range; ``clearance_min`` (signed) gets a Student-t interval.
+BOUNDED_KEYS: tuple[str, ...] = ("latP95", "latMax", "lonP95", "lonMax", "psiP95", "psiMax", "t_ms",
+                                 "recovery_s", "action_ms", *PERCENT_KEYS)
 #: Unit of each metric (lengths in m, angles in rad).
 METRIC_UNITS: dict[str, str] = {
     "latP95": "m", "latMax": "m", "lonP95": "m", "lonMax": "m", "psiP95": "rad", "psiMax": "rad",

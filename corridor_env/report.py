@@ -4,8 +4,8 @@
   as the paper's table layout (one table per case, controllers as rows), ``tables.json``,
   ``runs.json`` and one figure per case (:func:`plot_case`);
 * :func:`sweep_markdown` / :func:`plot_sweep`: the robustness sweep's tables, per-axis plots and
-  heatmaps (a diverging colour scale centred on the base condition, clipped at robust percentiles,
-  every cell annotated).
+  heatmaps (a diverging colour scale about 0 for the clearance, clipped scales, every cell
+  annotated).
 
 Formats and units of the metrics come from :mod:`corridor_env.metrics`.
 """
@@ -248,11 +248,12 @@ def sweep_markdown(results: list[dict[str, Any]], meta: dict[str, Any], metrics:
     lines = ["# Robustness sweep", "", f"Command: `{meta['command']}`", "",
              f"{meta['n_ic']} seeded initial conditions per cell (e_lat,0 ~ U(±{meta['ic_range'][0]} m), "
              f"e_psi,0 ~ U(±{meta['ic_range'][1]} rad)), {meta['n_samples'] or 'the scenario'} samples "
-             "per episode. Cells: mean [95 % interval]; Student t for unbounded metrics, a seeded "
-             "bootstrap of the mean for percentages (so the interval stays in [0, 100]). The std "
-             "behind the t interval is the sample std (ddof=1), not the population std of the paper "
-             "tables. Lengths in mm. `t` is the controller's mean compute per step (noisy: shared "
-             "machine). Plant effects: corridor_env.plant; the controllers keep the nominal model.", ""]
+             "per episode. Cells: mean [95 % interval]; a seeded bootstrap of the mean for the metrics "
+             "bounded below (magnitudes, times, percentages: the interval stays in range), Student t "
+             "for the signed clearance. The std behind the t interval is the sample std (ddof=1), not "
+             "the population std of the paper tables. Lengths in mm. `t` is the controller's mean "
+             "compute per step (noisy: shared machine). Plant effects: corridor_env.plant; the "
+             "controllers keep the nominal model.", ""]
     axes: dict[str, list[dict[str, Any]]] = {}
     for r in results:
         axes.setdefault(r["axis"], []).append(r)
@@ -320,9 +321,10 @@ def plot_sweep(results: list[dict[str, Any]], controllers: Sequence[str], out: P
 
 def _heatmap(results: list[dict[str, Any]], controllers: Sequence[str], conds: list[str], metric: str,
              path: Path) -> Path:
-    """Controller × condition, annotated with the value; a diverging scale around 0 for
-    clearance (red: through the wall), a sequential one for the others, both clipped at robust
-    percentiles so a few metre-scale failures do not flatten the millimetre differences."""
+    """Controller × condition, annotated with the value; a diverging scale symmetric about 0 for
+    clearance (red: through the wall, saturated below minus the largest clearance), a sequential
+    one for the others clipped at the 90th percentile, so a few metre-scale failures do not
+    flatten the millimetre differences."""
     from matplotlib.colors import TwoSlopeNorm
 
     plt = _pyplot()
@@ -336,10 +338,11 @@ def _heatmap(results: list[dict[str, Any]], controllers: Sequence[str], conds: l
     fig, ax = plt.subplots(figsize=(max(7, 0.75 * len(conds)), 0.5 * len(controllers) + 2.2))
     if finite.size:
         if metric == "clearance_min":
-            lo = min(float(np.percentile(finite, 10)), -1.0)
-            hi = max(float(np.percentile(finite, 100)), 1.0)
-            im = ax.imshow(np.clip(grid, lo, hi), aspect="auto", cmap="RdBu",
-                           norm=TwoSlopeNorm(vcenter=0.0, vmin=lo, vmax=hi))
+            # symmetric about 0 (the wall): the positive range sets the scale, deeper wall
+            # crossings saturate red and are read from the annotation
+            hi = max(float(finite.max()), 1.0)
+            im = ax.imshow(np.clip(grid, -hi, hi), aspect="auto", cmap="RdBu",
+                           norm=TwoSlopeNorm(vcenter=0.0, vmin=-hi, vmax=hi))
         else:
             hi = max(float(np.percentile(finite, 90)), 1e-9)
             cmap = "Reds" if metric.endswith("_pct") else "viridis"
@@ -350,8 +353,10 @@ def _heatmap(results: list[dict[str, Any]], controllers: Sequence[str], conds: l
             for j in range(grid.shape[1]):
                 if np.isfinite(grid[i, j]):
                     v = grid[i, j]
+                    r, g, b, _ = im.cmap(im.norm(im.get_array()[i, j]))
+                    ink = "k" if 0.299 * r + 0.587 * g + 0.114 * b > 0.5 else "w"  # readable on the cell
                     ax.text(j, i, f"{v:.0f}" if abs(v) >= 100 else f"{v:.1f}", ha="center", va="center",
-                            fontsize=6.5, color="k")
+                            fontsize=6.5, color=ink)
     ax.set_xticks(range(len(conds)), conds, rotation=60, ha="right", fontsize=7)
     ax.set_yticks(range(len(controllers)), list(controllers), fontsize=8)
     ax.set_title(f"{SWEEP_HEADERS.get(metric, metric)} (mean over the initial conditions)")

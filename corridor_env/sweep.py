@@ -15,8 +15,9 @@ controller, so comparisons are paired. The controllers keep the nominal model [1
 
 Episodes run through :func:`corridor_env.evaluation.evaluate` (one evaluation path for the whole
 project), one joblib task per (condition, controller), on joblib's current backend.
-Statistics: :func:`corridor_env.metrics.summarise` (sample std, Student-t intervals for unbounded
-metrics, bootstrap intervals for percentages). Tables and plots: :mod:`corridor_env.report`.
+Statistics: :func:`corridor_env.metrics.summarise` (sample std; bootstrap intervals for the
+metrics bounded below, a Student-t interval for the signed clearance). Tables and plots:
+:mod:`corridor_env.report`.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from corridor_env.evaluation import Case, EvaluationResult, PolicySpec, evaluate
-from corridor_env.metrics import PERCENT_KEYS, summarise
+from corridor_env.metrics import BOUNDED_KEYS, summarise
 
 IC_RANGE = (0.10, 0.05)
 BASE_SCENARIO = "recovery_line"
@@ -125,7 +126,7 @@ def aggregate(result: EvaluationResult, conds: Sequence[Condition]) -> tuple[lis
                 metrics.append(m)
             entry = {"axis": c.axis, "level": c.level, "label": c.label, "condition": c.key,
                      "controller": label, "n_episodes": len(recs), "n_errors": 0,
-                     "metrics": {k: summarise((m.get(k) for m in metrics), bounded=k in PERCENT_KEYS)
+                     "metrics": {k: summarise((m.get(k) for m in metrics), bounded=k in BOUNDED_KEYS)
                                  for k in METRICS}}
             results.append(entry)
             episodes.append({"condition": c.key, "controller": label,
