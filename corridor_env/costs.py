@@ -1,4 +1,4 @@
-"""The paper's cost weights, slack penalties and stage cost (SPEC §4), written once.
+"""The paper's cost weights, slack penalties and stage cost (docs/formulation.md §4), written once.
 
 The NMPC controllers and the env's reward both use these definitions, so RL and NMPC optimise
 the same objective.
@@ -100,7 +100,7 @@ SIMULATION = ParameterSet(
         "soft_no_adaptive": SlackPenalty(rho_base=5e4, gamma=0.0, lambda_lin=200.0),
         "improved": SlackPenalty(rho_base=5e4, gamma=500.0, lambda_lin=200.0),
     },
-    notes="SPEC §4 [3.1]; torque limit ±50 N·m (not stated by the paper) is in the scenarios.",
+    notes="[3.1], docs/formulation.md §4; torque limit ±50 N·m (not stated by the paper) is in the scenarios.",
 )
 
 HARDWARE = ParameterSet(
@@ -113,7 +113,7 @@ HARDWARE = ParameterSet(
         "soft_no_adaptive": SlackPenalty(rho_base=5e4, gamma=0.0, lambda_lin=30.0),
         "improved": SlackPenalty(rho_base=5e4, gamma=20.0, lambda_lin=30.0),
     },
-    notes="SPEC §4 [4.1], torque ±5 N·m (in the scenarios); soft_no_adaptive is an assumption.",
+    notes="[4.1], docs/formulation.md §4, torque ±5 N·m (in the scenarios); soft_no_adaptive is an assumption.",
 )
 
 PARAMETER_SETS: Mapping[str, ParameterSet] = MappingProxyType(

@@ -1,4 +1,4 @@
-"""The discrete torque-level model of SPEC §1 [1.19], written once.
+"""The discrete torque-level model of docs/formulation.md §1 [1.19], written once.
 
 ``euler_step`` is the single definition of the model. It is evaluated symbolically by CasADi
 (:func:`casadi_dynamics`, used by the controllers) and numerically in plain floats

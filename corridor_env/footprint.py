@@ -1,6 +1,6 @@
 """Body-footprint geometry: the rectangular body against the aisle walls.
 
-The paper bounds the robot's centre only (SPEC §7). Here the body is a ``robot_length`` x
+The paper bounds the robot's centre only (docs/formulation.md §7). Here the body is a ``robot_length`` x
 ``robot_width`` rectangle centred on the state's position (the wheel-axle midpoint) and aligned
 with its heading; ``robot_length = 1.2 m`` is this project's assumption (the paper gives only the
 width). The aisle is the band of half-width ``W_aisle / 2`` around the reference path.

@@ -1,4 +1,4 @@
-"""Robot and aisle parameters (SPEC §1, §2) as a frozen, validated dataclass."""
+"""Robot and aisle parameters (docs/formulation.md §1, §2) as a frozen, validated dataclass."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ def is_integer(value: object) -> bool:
 class RobotParams:
     """Physical parameters of the container-transfer robot and its aisle.
 
-    Defaults are the paper's values (SPEC §1). Every field is validated on construction;
+    Defaults are the paper's values (docs/formulation.md §1). Every field is validated on construction;
     an invalid value raises ``ValueError`` naming the field.
 
     Attributes:
@@ -37,7 +37,8 @@ class RobotParams:
         safety_margin: d_margin, one-side safety margin, m.
         dt: T_s, sampling period, s.
         torque_limit: symmetric wheel-torque bound |tau| <= torque_limit, N·m. The paper does not
-            state it for its simulations; 50 N·m is the value consistent with its results (SPEC §4).
+            state it for its simulations; 50 N·m is the value consistent with its results
+            (docs/formulation.md §4).
         robot_length: body length, m. The paper gives only the width; 1.2 m is an assumption of
             this project, used only for body-footprint geometry (rendering, wall clearance).
     """

@@ -1,4 +1,4 @@
-"""Reference paths (SPEC §3) behind one small interface.
+"""Reference paths (docs/formulation.md §3) behind one small interface.
 
 A path is a time-parameterised unicycle reference. Subclasses implement :meth:`ReferencePath.evaluate`,
 returning the kinematic reference and its accelerations at given times; the base class derives

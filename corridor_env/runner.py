@@ -61,7 +61,8 @@ def run_episode(
     options: dict[str, Any] | None = None,
     deterministic: bool = True,
 ) -> EpisodeResult:
-    """Run ``policy`` on ``env`` until the episode ends; returns the log and the SPEC §6 metrics.
+    """Run ``policy`` on ``env`` until the episode ends; returns the log and the metrics
+    (docs/formulation.md §6).
 
     ``policy.predict`` is called with ``episode_start=[True]`` on the first step; if the policy has
     a ``last_info`` attribute (a dict, or a one-element list for batch policies) it is logged.

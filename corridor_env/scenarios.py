@@ -1,4 +1,4 @@
-"""The paper's scenarios (SPEC §5) as data.
+"""The paper's scenarios (docs/formulation.md §5) as data.
 
 A :class:`Scenario` names a path (kind and parameters), the initial errors, the episode length in
 samples (the initial state included), the paper parameter set and the controllers the paper runs on it.
@@ -43,7 +43,7 @@ class Scenario:
 
 
 ALL = VARIANTS
-_SIM = 631  # k = 0..630, 31.5 s, initial state included (SPEC §5: consistent with the paper)
+_SIM = 631  # k = 0..630, 31.5 s, initial state included (docs/formulation.md §5: consistent with the paper)
 _HW = 1280  # about 64 s
 
 SCENARIOS: Mapping[str, Scenario] = MappingProxyType({
@@ -68,7 +68,7 @@ SCENARIOS: Mapping[str, Scenario] = MappingProxyType({
 })
 
 # ---------------------------------------------------------------------------- curving aisles
-# Beyond the paper (issue 5): aisles whose corridor follows a curving path (CurvaturePath,
+# Beyond the paper: aisles whose corridor follows a curving path (CurvaturePath,
 # clothoid transitions so omega_ref is continuous). Start inside the corridor (0.04 m, as the
 # nominal scenarios), simulation parameter set, ±50 N·m. Episode: the whole path, plus 1 s.
 
@@ -98,14 +98,15 @@ AISLE_SCENARIOS: tuple[Scenario, ...] = (
 )
 SCENARIOS = MappingProxyType({**SCENARIOS, **{s.name: s for s in AISLE_SCENARIOS}})
 
-#: Multi-IC pairs (e_lat,0 in m, e_psi,0 in rad), SPEC §5.
+#: Multi-IC pairs (e_lat,0 in m, e_psi,0 in rad), docs/formulation.md §5.
 MULTI_IC_PAIRS: tuple[tuple[float, float], ...] = (
     (-0.10, -0.05), (-0.10, 0.05), (-0.08, 0.0), (-0.06, -0.05), (-0.06, 0.05),
     (0.06, -0.05), (0.06, 0.05), (0.08, 0.0), (0.10, -0.05), (0.10, 0.05),
 )
 
 #: Multi-IC studies: name -> (base scenario, path overrides). The paper's text says alpha = pi/4
-#: for the line; alpha = 0 is run beside it because the paper does not settle the angle (SPEC §5).
+#: for the line; alpha = 0 is run beside it because the paper does not settle the angle
+#: (docs/formulation.md §5).
 MULTI_IC_STUDIES: Mapping[str, tuple[str, Mapping[str, Any]]] = MappingProxyType({
     "multi_ic_line": ("recovery_line", MappingProxyType({})),
     "multi_ic_circle": ("recovery_circle", MappingProxyType({})),

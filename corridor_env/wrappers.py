@@ -16,7 +16,8 @@ scenarios (±5 N·m) are outside this distribution.
 the env's stage cost (the same cost, so the same ordering of outcomes). The raw stage cost spans
 about ten decades (≈0.1 on the path, ≈3·10³ at the wall, >10⁸ metres away, because of the cubic
 slack term), which wrecks reward normalisation and critic targets; its logarithm stays within
-about 0-20 per step. Training only: evaluation uses the env's own reward and the SPEC metrics.
+about 0-20 per step. Training only: evaluation uses the env's own reward and the metrics of
+docs/formulation.md §6.
 """
 
 from __future__ import annotations

@@ -100,7 +100,8 @@ def _make_callbacks(args: argparse.Namespace, env_kwargs: dict[str, Any], out: P
     from stable_baselines3.common.vec_env import VecNormalize
 
     class MetricsAfterEval(BaseCallback):
-        """After each EvalCallback run: SPEC metrics on the recovery scenarios, one CSV row."""
+        """After each EvalCallback run: metrics (docs/formulation.md §6) on the recovery scenarios,
+        one CSV row."""
 
         def _on_step(self) -> bool:
             venv = self.model.get_env()

@@ -34,7 +34,7 @@ def _casadi_step(X: np.ndarray, tau: np.ndarray, p: RobotParams) -> np.ndarray:
 
 
 def _by_hand(X: np.ndarray, tau: np.ndarray, p: RobotParams) -> np.ndarray:
-    """[1.19] typed in from SPEC §1, independently of corridor_env.dynamics."""
+    """[1.19] typed in from the paper (docs/formulation.md §1), independently of corridor_env.dynamics."""
     x, y, th, v, w = X
     tr, tl = tau
     T, m, I, r, L = p.dt, p.mass, p.inertia, p.wheel_radius, p.half_track

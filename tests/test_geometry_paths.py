@@ -1,6 +1,7 @@
-"""Error geometry [2.6-2.7] and the reference paths of SPEC §3, and the scenarios' initial errors.
+"""Error geometry [2.6-2.7], the reference paths of docs/formulation.md §3, the scenarios' initial errors.
 
-Initial errors at reset: the initial state is built from the analytic tangent heading (SPEC §3: the
+Initial errors at reset: the initial state is built from the analytic tangent heading
+(docs/formulation.md §3: the
 reference point shifted along the left normal of theta_ref(0), heading theta_ref(0) + e_psi,0), while
 ``info`` measures the errors against the chord heading [2.6]. On a line both headings coincide, so
 the errors are exact. On a circle the chord is rotated by omega*T_s/2 from the tangent, so the

@@ -1,4 +1,4 @@
-"""SPEC §6 metrics on hand-computed cases, hypothesis properties, and aggregation.
+"""docs/formulation.md §6 metrics on hand-computed cases, hypothesis properties, and aggregation.
 
 Recovery time is the time of the *first* sample with |e_lat| <= d_safe (0 when the episode starts
 inside, None when it never gets back in); a later exit does not change it.

@@ -1,4 +1,4 @@
-"""RobotParams validation (SPEC §1-2) and ValueError on every bad env / path / reset argument."""
+"""RobotParams validation (docs/formulation.md §1–§2), ValueError on every bad env / path / reset argument."""
 
 from __future__ import annotations
 

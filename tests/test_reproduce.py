@@ -41,7 +41,7 @@ def test_short_study_writes_the_schema(tmp_path, monkeypatch):
         assert multi["viol_pct"]["std"] >= 0.0
     md = (out / "tables.md").read_text()
     assert "| hard | N/A" in md and "±" in md and "Solver: `sqp`" in md
-    assert "SPEC" not in md
+    assert "docs/formulation.md §6" in md  # definitions in the project's own document
     runs = json.loads((out / "runs.json").read_text())["runs"]
     assert len(runs) == 5 + 5 * len(MULTI_IC_PAIRS)
     hard = [r for r in runs if r["controller"] == "hard"]
