@@ -20,6 +20,7 @@ from corridor_env.env import CorridorTrackingEnv
 from corridor_env.params import RobotParams
 from corridor_env.paths import CirclePath, LinePath, ReferencePath, WaypointPath, make_path
 from corridor_env.scenarios import MULTI_IC_PAIRS, MULTI_IC_STUDIES, SCENARIOS, Scenario, get_scenario
+from corridor_nmpc import __version__  # one version for the three packages
 
 ENV_ID = "CorridorTracking-v0"
 
@@ -27,6 +28,7 @@ if ENV_ID not in registry:
     register(id=ENV_ID, entry_point="corridor_env.env:CorridorTrackingEnv")
 
 __all__ = [
+    "__version__",
     "ENV_ID",
     "HARDWARE",
     "MULTI_IC_PAIRS",

@@ -1,0 +1,152 @@
+"""The wheel: what it ships (packages, py.typed, LICENSE, the shipped models, no tests or scripts),
+its metadata, and that an installed copy finds its models from any working directory."""
+
+from __future__ import annotations
+
+import email.parser
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+import zipfile
+from pathlib import Path
+
+import pytest
+
+import corridor_nmpc
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("corridor_env", "controllers", "corridor_nmpc")
+MODEL_FILES = ("model.zip", "algo.json", "env_kwargs.json", "vecnormalize.pkl")
+
+
+def _setuptools_version() -> tuple[int, ...]:
+    try:
+        import setuptools
+    except ImportError:
+        return (0,)
+    return tuple(int(p) for p in setuptools.__version__.split(".")[:2] if p.isdigit())
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Build the wheel from a clean copy of the checkout (no stale build/ directory can leak in).
+
+    ``--no-build-isolation`` keeps the test offline and fast; it needs setuptools >= 77 here, as
+    the build-system table asks."""
+    if _setuptools_version() < (77,):
+        pytest.skip("the build needs setuptools >= 77 in the test environment")
+    tmp = tmp_path_factory.mktemp("wheel")
+    src = tmp / "src"
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(
+        ".git", ".venv", "build", "*.egg-info", "__pycache__", ".pytest_cache", ".ruff_cache",
+        ".hypothesis", "results", "runs"))
+    out = tmp / "dist"
+    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
+                           "--no-index", "-q", str(src), "-w", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "would be ignored" not in proc.stderr and "is absent from the `packages`" not in proc.stderr
+    wheels = sorted(out.glob("corridor_nmpc-*.whl"))
+    assert len(wheels) == 1, wheels
+    return wheels[0]
+
+
+def _names(wheel: Path) -> set[str]:
+    with zipfile.ZipFile(wheel) as z:
+        return set(z.namelist())
+
+
+def _metadata(wheel: Path) -> email.message.Message:
+    with zipfile.ZipFile(wheel) as z:
+        meta = next(n for n in z.namelist() if n.endswith(".dist-info/METADATA"))
+        return email.parser.Parser().parsestr(z.read(meta).decode())
+
+
+def test_wheel_ships_the_packages_with_py_typed_and_the_license(wheel):
+    names = _names(wheel)
+    for pkg in PACKAGES:
+        assert f"{pkg}/__init__.py" in names
+        assert f"{pkg}/py.typed" in names
+    assert "corridor_env/env.py" in names and "controllers/nmpc.py" in names
+    licence = [n for n in names if n.endswith(".dist-info/licenses/LICENSE")]
+    assert len(licence) == 1
+    with zipfile.ZipFile(wheel) as z:
+        text = z.read(licence[0]).decode()
+    assert text.startswith("MIT License") and "corridor-nmpc contributors" in text
+
+
+def test_wheel_ships_the_models_and_nothing_of_the_checkout_besides(wheel):
+    names = _names(wheel)
+    models = sorted(d.name for d in (ROOT / "models").iterdir() if (d / "model.zip").is_file())
+    assert models, "no shipped model in models/"
+    for model in models:
+        for f in MODEL_FILES:
+            assert f"corridor_nmpc/models/{model}/{f}" in names, (model, f)
+    tops = {n.split("/")[0] for n in names}
+    dist_info = {t for t in tops if t.endswith(".dist-info")}
+    assert len(dist_info) == 1 and tops - dist_info == set(PACKAGES), tops  # no tests/, scripts/, docs/
+    assert not any(n.startswith("corridor_nmpc/models/comparison/") or n.startswith(
+        "corridor_nmpc/models/bench/") for n in names), "evaluation outputs are not package data"
+    assert not any("__pycache__" in n or n.endswith(".pyc") for n in names)
+
+
+def test_wheel_metadata(wheel):
+    meta = _metadata(wheel)
+    assert meta["Name"] == "corridor-nmpc"
+    assert meta["Version"] == corridor_nmpc.__version__
+    assert meta["License-Expression"] == "MIT"
+    assert "Typing :: Typed" in meta.get_all("Classifier")
+    requires = {r.split(";")[0].split("<")[0].split(">")[0].strip(): r for r in meta.get_all("Requires-Dist")}
+    for dep in ("gymnasium", "casadi", "numpy", "stable-baselines3", "torch"):
+        assert "<" in requires[dep], f"{dep} has no upper bound: {requires[dep]}"
+    assert "video" in meta.get_all("Provides-Extra")
+    assert 'extra == "video"' in requires["moviepy"]
+
+
+def test_versions_have_one_source():
+    import controllers
+    import corridor_env
+
+    assert corridor_env.__version__ == controllers.__version__ == corridor_nmpc.__version__
+
+
+def test_installed_wheel_finds_its_models_from_another_directory(wheel, tmp_path):
+    """Unpacked wheel (what ``pip install`` puts in site-packages) first on the path, run from an
+    unrelated directory: the packages and ``models_dir()`` resolve inside the install, and a shipped
+    model directory is readable the way ``RLPolicy.load`` reads it (JSON files, a valid zip)."""
+    site = tmp_path / "site"
+    with zipfile.ZipFile(wheel) as z:
+        z.extractall(site)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    script = textwrap.dedent("""
+        import json, sys, zipfile
+        from importlib import resources
+        import corridor_nmpc, corridor_env, controllers
+        d = corridor_nmpc.models_dir()
+        ppo = resources.files("corridor_nmpc.models") / "ppo"
+        with zipfile.ZipFile(ppo / "model.zip") as z:
+            members = z.namelist()
+        print(json.dumps({
+            "files": [m.__file__ for m in (corridor_nmpc, corridor_env, controllers)],
+            "models_dir": str(d),
+            "algo": json.loads((d / "ppo" / "algo.json").read_text())["algo"],
+            "env_kwargs": json.loads((ppo / "env_kwargs.json").read_text()),
+            "zip": members,
+        }))
+    """)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["PYTHONPATH"] = str(site)
+    proc = subprocess.run([sys.executable, "-c", script], cwd=elsewhere, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    for f in out["files"]:
+        assert Path(f).is_relative_to(site), f
+    assert Path(out["models_dir"]) == site / "corridor_nmpc" / "models"
+    assert out["algo"] == "ppo"
+    assert out["env_kwargs"] == json.loads((ROOT / "models" / "ppo" / "env_kwargs.json").read_text())
+    assert "policy.pth" in out["zip"] and "data" in out["zip"]
