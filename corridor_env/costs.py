@@ -83,6 +83,10 @@ class ParameterSet:
     def __post_init__(self) -> None:
         object.__setattr__(self, "penalties", MappingProxyType(dict(self.penalties)))
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle and deep-copy through the constructor (a ``mappingproxy`` does not pickle)."""
+        return (type(self), (self.name, self.weights, dict(self.penalties), self.notes))
+
     def penalty(self, variant: str) -> SlackPenalty | None:
         """The slack penalty of a variant (None for the ``standard`` and ``hard`` variants)."""
         if variant not in VARIANTS:

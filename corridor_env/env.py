@@ -456,6 +456,12 @@ class CorridorTrackingEnv(gym.Env):
             self._renderer.close()
             self._renderer = None
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle / deep-copy everything but the renderer (a copy draws with its own figure)."""
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
+
 
 def _finite(name: str, value: Any) -> float:
     try:

@@ -103,6 +103,11 @@ class ObservationEncoder:
         self._rows = self._full[self.header_size:].reshape(n, ROW_SIZE)
         self._cols = (self._rows[:, 0], self._rows[:, 1], self._rows[:, 2], np.empty(n), np.empty(n))
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle and deep-copy through the constructor: the buffers' views would not survive
+        (a copied view is an array of its own), and their contents are scratch."""
+        return (type(self), (self.obs_frame, self.horizon, self.torque_limit))
+
     def prepare_rows(self, ref_rows: np.ndarray) -> np.ndarray:
         """Global reference rows ``(n, 7)`` ``[x, y, theta, v, omega, tau_r, tau_l]_ref`` as
         :meth:`encode` takes them (a copy; ``"robot"``: torques divided by the torque limit).

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from types import MappingProxyType
 from typing import Any
 
@@ -36,6 +36,11 @@ class Scenario:
         object.__setattr__(self, "robot_overrides", MappingProxyType(dict(self.robot_overrides)))
         if self.n_samples < 2:
             raise ValueError(f"n_samples must be at least 2, got {self.n_samples}")
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle and deep-copy through the constructor (a ``mappingproxy`` does not pickle)."""
+        return (type(self), tuple(dict(v) if isinstance(v, Mapping) else v
+                                  for v in (getattr(self, f.name) for f in fields(self))))
 
     def make_path(self, **overrides: Any) -> ReferencePath:
         """The scenario's reference path, with optional parameter overrides."""
