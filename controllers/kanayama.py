@@ -85,7 +85,6 @@ class KanayamaPolicy:
                                                                                * params.wheel_radius)
         self.inner_time_constant = t_i
         self.obs_dim = obs_size("global", self.horizon)
-        self._n_used = obs_size("global", 1)  # header and preview rows 0, 1: what the law reads
         self.last_info: PolicyInfo | list[PolicyInfo] | dict[str, Any] = {}
 
     @classmethod
@@ -150,14 +149,16 @@ class KanayamaPolicy:
         """Normalised wheel torques for one observation (dim,) or a batch (n, dim).
 
         ``last_info`` (:class:`controllers._api.PolicyInfo`): status ``saturated`` when the torque
-        limit scaled the demand, else ``ok``. A non-finite observation (header or preview rows 0
-        and 1) gives zero torque with status ``invalid_observation`` (``fallback_source="zero"``)."""
+        limit scaled the demand, else ``ok``. An observation with a non-finite entry anywhere (the
+        law reads only the header and preview rows 0 and 1, but a NaN later in the preview still
+        means a broken observation, as the NMPC policies treat it) gives zero torque with status
+        ``invalid_observation`` (``fallback_source="zero"``)."""
         batch, single = as_batch(observation, self.obs_dim)
         actions = np.zeros((len(batch), 2), dtype=np.float32)
         infos = []
         for i, o in enumerate(batch):
             t0 = time.perf_counter()
-            if np.all(np.isfinite(o[:self._n_used])):
+            if np.all(np.isfinite(o)):  # the whole observation, as NMPC: a NaN anywhere is a bad sensor
                 a, sat = self._torque(o)
                 status, source = ("saturated" if sat else "ok"), None
             else:  # documented fallback: zero torque, never NaN

@@ -4,7 +4,7 @@
 reaches it without a prior import.
 """
 
-from gymnasium.envs.registration import register, registry
+from gymnasium.envs.registration import WrapperSpec, register, registry
 
 from corridor_env.costs import (
     HARDWARE,
@@ -25,7 +25,10 @@ from corridor_nmpc import __version__  # one version for the three packages
 ENV_ID = "CorridorTracking-v0"
 
 if ENV_ID not in registry:
-    register(id=ENV_ID, entry_point="corridor_env.env:CorridorTrackingEnv")
+    # ResetArgumentCheck (outermost) rejects bad reset arguments before gymnasium's env checker sees
+    # them: see its docstring for the checker's failure it prevents.
+    register(id=ENV_ID, entry_point="corridor_env.env:CorridorTrackingEnv", additional_wrappers=(
+        WrapperSpec("ResetArgumentCheck", "corridor_env.env:ResetArgumentCheck", {}),))
 
 __all__ = [
     "__version__",

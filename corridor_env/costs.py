@@ -26,6 +26,24 @@ EXTRA_VARIANTS: tuple[str, ...] = ("footprint",)
 NMPC_VARIANTS: tuple[str, ...] = VARIANTS + EXTRA_VARIANTS
 
 
+#: Saturation of every numeric cost term (stage cost, slack penalty): far above any cost a robot
+#: on a bounded episode reaches (the improved penalty reaches it only at a slack of ~3e7 m), low
+#: enough that ``reward_scale * COST_CAP`` (reward_scale <= 1e6) is finite even in float32.
+COST_CAP: float = 1e30
+#: Slacks and errors are clipped at this magnitude (m, rad, m/s, ...) before they are squared or
+#: cubed, so no term can overflow; with the paper's weights every term is past COST_CAP there.
+_S_CAP = 1e15
+
+
+def saturate(value: Any) -> Any:
+    """A numeric cost clipped to :data:`COST_CAP` (inf becomes the cap; NaN stays NaN)."""
+    if isinstance(value, np.ndarray):
+        return np.minimum(value, COST_CAP)
+    if is_real(value) and value > COST_CAP:
+        return COST_CAP
+    return value
+
+
 def _vector(name: str, values: Sequence[float], n: int) -> tuple[float, ...]:
     arr = np.asarray(values, dtype=np.float64)
     if arr.shape != (n,):
@@ -53,7 +71,22 @@ class SlackPenalty:
                 raise ValueError(f"{name} must be finite and non-negative, got {value!r}")
 
     def __call__(self, S: Any) -> Any:
-        """Penalty of slack ``S >= 0`` (float, array or CasADi symbol)."""
+        """Penalty of slack ``S >= 0`` (float, array or CasADi symbol).
+
+        Numbers and arrays are evaluated overflow-safe: never an ``OverflowError`` (``S**3`` of a
+        Python float raises one beyond ~1e102), never inf for a finite ``S``: ``S`` is clipped at
+        1e15 m and the value saturates at :data:`COST_CAP`. A negative numeric ``S`` raises
+        ValueError; NaN gives NaN. CasADi symbols get the plain polynomial.
+        """
+        if is_real(S) or isinstance(S, np.ndarray):
+            s = np.asarray(S, dtype=np.float64)
+            if np.any(s < 0.0):
+                raise ValueError(f"S must be non-negative, got {S!r}")
+            s = np.minimum(s, _S_CAP)     # beyond it the penalty is above COST_CAP anyway
+            with np.errstate(over="ignore"):
+                value = self.lambda_lin * s + self.rho_base * s * s + self.rho_base * self.gamma * s * s * s
+            value = np.minimum(value, COST_CAP)
+            return float(value) if value.ndim == 0 else value
         return self.lambda_lin * S + self.rho_base * S**2 + self.rho_base * self.gamma * S**3
 
 
@@ -133,12 +166,16 @@ def get_parameter_set(name: str) -> ParameterSet:
 
 
 def quadratic(err: Sequence[Any], weights: Sequence[float]) -> Any:
-    """``sum_j w_j * err_j^2`` for a diagonal weight (floats, arrays or CasADi symbols)."""
+    """``sum_j w_j * err_j^2`` for a diagonal weight (floats, arrays or CasADi symbols).
+
+    Numeric results saturate at :data:`COST_CAP` (finite inputs never give inf)."""
     total = 0.0
     for e, w in zip(err, weights, strict=True):
         if w != 0.0:
+            if is_real(e) and abs(e) > _S_CAP:
+                e = math.copysign(_S_CAP, e)   # w e² is past the cap anyway; avoids inf
             total = total + w * e * e
-    return total
+    return saturate(total)
 
 
 def slack(e_lat: Any, d_safe: float) -> Any:

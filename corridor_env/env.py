@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 
 from corridor_env import dynamics
-from corridor_env.costs import ParameterSet, get_parameter_set, quadratic
+from corridor_env.costs import ParameterSet, get_parameter_set, quadratic, saturate
 from corridor_env.footprint import AisleClearance
 from corridor_env.geometry import HEADING_REFERENCES, chord_headings, tracking_errors_scalar
 from corridor_env.observation import (  # noqa: F401  (the layout names, importable from here too)
@@ -21,13 +23,31 @@ from corridor_env.observation import (  # noqa: F401  (the layout names, importa
     ObservationEncoder,
     obs_size,
 )
-from corridor_env.params import LENGTH_TOL, ROBOT_PARAM_NAMES, RobotParams, is_integer
+from corridor_env.params import (
+    LENGTH_TOL,
+    MAX_HORIZON,
+    MAX_N_SAMPLES,
+    ROBOT_PARAM_NAMES,
+    ParameterTypeError,
+    RobotParams,
+    check_bool,
+    check_choice,
+    check_integer,
+    check_real,
+    is_real,
+)
 from corridor_env.paths import ReferencePath, path_parameter_names
 from corridor_env.plant import PLANT_EFFECT_NAMES, Plant, PlantEffects
 from corridor_env.scenarios import Scenario, get_scenario
 
 _RESET_OPTIONS = ("initial_lateral_error", "initial_heading_error")
 _SCENARIO_OVERRIDES = ("initial_lateral_error", "initial_heading_error", "n_samples")
+#: Largest |initial heading error|, rad: one full turn. The cost and the global-frame observation use
+#: the unwrapped heading difference, so e_psi,0 = 2 pi is a start of its own (one turn behind).
+MAX_INITIAL_HEADING_ERROR = 2.0 * math.pi
+#: Largest reward_scale accepted: with the costs' saturation (corridor_env.costs.COST_CAP = 1e30)
+#: every reward is finite, in float32 too (|r| <= 1e36).
+MAX_REWARD_SCALE = 1e6
 
 
 class CorridorTrackingEnv(gym.Env):
@@ -180,18 +200,17 @@ class CorridorTrackingEnv(gym.Env):
         **overrides: Any,
     ) -> None:
         base: Scenario = get_scenario(scenario)
-        if not is_integer(horizon) or horizon < 1:
-            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
-        if obs_frame not in OBS_FRAMES:
-            raise ValueError(f"obs_frame must be one of {OBS_FRAMES}, got {obs_frame!r}")
-        if heading_reference not in HEADING_REFERENCES:
-            raise ValueError(
-                f"heading_reference must be one of {HEADING_REFERENCES}, got {heading_reference!r}")
-        if _finite("reward_scale", reward_scale) <= 0:
+        horizon = check_integer("horizon", horizon, 1, MAX_HORIZON, unit="steps")
+        check_choice("obs_frame", obs_frame, OBS_FRAMES)
+        check_choice("heading_reference", heading_reference, HEADING_REFERENCES)
+        if is_real(reward_scale) and reward_scale <= 0:
             raise ValueError(f"reward_scale must be positive and finite, got {reward_scale!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
-                             f"got {render_mode!r}")
+        reward_scale = check_real("reward_scale", reward_scale, 0.0, MAX_REWARD_SCALE, low_open=True)
+        terminate_on_collision = check_bool("terminate_on_collision", terminate_on_collision)
+        if render_mode is not None:
+            check_choice("render_mode", render_mode, tuple(self.metadata["render_modes"]))
+        if parameter_set is not None:
+            check_choice("parameter_set", parameter_set, ("simulation", "hardware"))
 
         robot_kw = {k: overrides.pop(k) for k in list(overrides) if k in ROBOT_PARAM_NAMES}
         scen_kw = {k: overrides.pop(k) for k in list(overrides) if k in _SCENARIO_OVERRIDES}
@@ -222,27 +241,31 @@ class CorridorTrackingEnv(gym.Env):
         self.horizon: int = int(horizon)
         self.obs_frame: str = obs_frame
         self.heading_reference: str = heading_reference
-        self.parameter_set: ParameterSet = get_parameter_set(parameter_set or base.parameter_set)
-        self.reward_scale: float = float(reward_scale)
-        self.terminate_on_collision: bool = bool(terminate_on_collision)
-        n_samples = scen_kw.get("n_samples", base.n_samples)
-        if not is_integer(n_samples) or n_samples < 2:
-            raise ValueError(f"n_samples must be an integer of at least 2, got {n_samples!r}")
-        self.n_samples: int = int(n_samples)
-        self.initial_lateral_error: float = _finite("initial_lateral_error",
-                                                    scen_kw.get("initial_lateral_error",
-                                                                base.initial_lateral_error))
-        self.initial_heading_error: float = _finite("initial_heading_error",
-                                                    scen_kw.get("initial_heading_error",
-                                                                base.initial_heading_error))
+        self.parameter_set: ParameterSet = get_parameter_set(
+            base.parameter_set if parameter_set is None else parameter_set)
+        self.reward_scale: float = reward_scale
+        self.terminate_on_collision: bool = terminate_on_collision
+        self.n_samples: int = check_integer("n_samples", scen_kw.get("n_samples", base.n_samples),
+                                            2, MAX_N_SAMPLES, unit="samples")
+        self.initial_lateral_error: float = self._initial_error(
+            "initial_lateral_error", scen_kw.get("initial_lateral_error", base.initial_lateral_error))
+        self.initial_heading_error: float = self._initial_error(
+            "initial_heading_error", scen_kw.get("initial_heading_error", base.initial_heading_error))
         if initial_error_range is not None:
-            if np.shape(initial_error_range) != (2,):
+            pair = isinstance(initial_error_range, (tuple, list, np.ndarray))
+            if not pair or len(initial_error_range) != 2:
                 raise ValueError("initial_error_range must be a pair (max |e_lat,0|, max |e_psi,0|), "
                                  f"got {initial_error_range!r}")
-            lat, psi = (_finite("initial_error_range", v) for v in initial_error_range)
-            if lat < 0 or psi < 0:
-                raise ValueError(f"initial_error_range must be non-negative, got {initial_error_range}")
-            initial_error_range = (lat, psi)
+            lat, psi = initial_error_range
+            for v in (lat, psi):
+                if is_real(v) and v < 0:
+                    raise ValueError(f"initial_error_range must be non-negative, got {initial_error_range}")
+            try:
+                initial_error_range = (self._initial_error("initial_lateral_error", lat),
+                                       self._initial_error("initial_heading_error", psi))
+            except ValueError as err:
+                kind = ParameterTypeError if isinstance(err, TypeError) else ValueError
+                raise kind(f"initial_error_range: {err}") from None
         self.initial_error_range: tuple[float, float] | None = initial_error_range
         self.render_mode = render_mode
 
@@ -262,6 +285,7 @@ class CorridorTrackingEnv(gym.Env):
         self._ensure_reference(self.n_samples + self.horizon + 1)
         self._X = np.zeros(5)
         self._k = 0
+        self._needs_reset = True          # step() before the first successful reset() raises
         self._renderer: Any = None
         self._d_safe = self.params.d_safe
         self._wall_clearance = self.params.wall_clearance
@@ -288,18 +312,23 @@ class CorridorTrackingEnv(gym.Env):
     def reference_window(self, k: int | None = None, n: int | None = None
                          ) -> tuple[np.ndarray, np.ndarray]:
         """Global reference states (n, 5) and torques (n, 2) from sample ``k`` (default: now)."""
-        k = self._k if k is None else k
-        n = self.horizon + 1 if n is None else n
+        k, n = self._window(k, n)
         self._ensure_reference(k + n + 1)
         return self._ref_states[k:k + n].copy(), self._ref_torques[k:k + n].copy()
 
     def error_headings(self, k: int | None = None, n: int | None = None) -> np.ndarray:
         """Reference headings (n,) used for the tracking errors from sample ``k`` (chord or tangent,
         per ``heading_reference``)."""
-        k = self._k if k is None else k
-        n = self.horizon + 1 if n is None else n
+        k, n = self._window(k, n)
         self._ensure_reference(k + n + 1)
         return self._ref_heading[k:k + n].copy()
+
+    def _window(self, k: int | None, n: int | None) -> tuple[int, int]:
+        """Validated sample window: ``k`` in [0, MAX_N_SAMPLES] (default: now), ``n`` in
+        [1, MAX_N_SAMPLES] (default: the preview length)."""
+        k = self._k if k is None else check_integer("k", k, 0, MAX_N_SAMPLES)
+        n = self.horizon + 1 if n is None else check_integer("n", n, 1, MAX_N_SAMPLES)
+        return k, n
 
     @property
     def state(self) -> np.ndarray:
@@ -312,24 +341,45 @@ class CorridorTrackingEnv(gym.Env):
         return self._k
 
     # ------------------------------------------------------------------ gym API
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[np.ndarray, dict[str, Any]]:
+    def check_reset_arguments(self, seed: Any = None, options: Any = None) -> dict[str, float]:
+        """Validate ``reset``'s arguments without touching the env: the reset options as floats.
+
+        ``seed``: None or an integer >= 0. ``options``: None or a dict with at most
+        ``initial_lateral_error`` (|e_lat,0| <= aisle_width) and ``initial_heading_error``
+        (|e_psi,0| <= 2 pi). Errors name the argument (:class:`ResetArgumentCheck` calls this
+        before any wrapper sees the reset)."""
+        if seed is not None:
+            check_integer("seed", seed, 0, 2**128)
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
-        options = dict(options or {})
+        options = options or {}
         unknown = set(options) - set(_RESET_OPTIONS)
         if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: {_RESET_OPTIONS}")
-        super().reset(seed=seed)
+            raise ValueError(f"unknown reset option(s) {sorted(unknown, key=str)}; valid: {_RESET_OPTIONS}")
+        return {name: self._initial_error(name, value) for name, value in options.items()}
+
+    def _initial_error(self, name: str, value: Any) -> float:
+        """An initial lateral error within ±aisle_width (m) or heading error within ±2 pi (rad)."""
+        if name == "initial_lateral_error":
+            bound = self.params.aisle_width
+            return check_real(name, value, -bound, bound, unit="m (|e_lat,0| <= aisle_width)")
+        return check_real(name, value, -MAX_INITIAL_HEADING_ERROR, MAX_INITIAL_HEADING_ERROR,
+                          unit="rad (|e_psi,0| <= 2 pi)")
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        # Every argument is checked before anything changes: a rejected reset leaves the env (its
+        # RNG, state and episode) as it was.
+        checked = self.check_reset_arguments(seed, options)
+        self._needs_reset = True
+        super().reset(seed=None if seed is None else int(seed))
         e_lat0, e_psi0 = self.initial_lateral_error, self.initial_heading_error
         if self.initial_error_range is not None:
             lat, psi = self.initial_error_range
             e_lat0 = float(self.np_random.uniform(-lat, lat))
             e_psi0 = float(self.np_random.uniform(-psi, psi))
-        if "initial_lateral_error" in options:
-            e_lat0 = _finite("initial_lateral_error", options["initial_lateral_error"])
-        if "initial_heading_error" in options:
-            e_psi0 = _finite("initial_heading_error", options["initial_heading_error"])
+        e_lat0 = checked.get("initial_lateral_error", e_lat0)
+        e_psi0 = checked.get("initial_heading_error", e_psi0)
         ref = self._ref_states[0]
         normal_heading = ref[2]
         self._X = np.array([
@@ -343,6 +393,7 @@ class CorridorTrackingEnv(gym.Env):
         self._torque = np.zeros(2)
         self.plant_values = self.plant.reset(self.np_random)
         info = self._info(self._errors(), stage_cost=0.0)
+        self._needs_reset = False
         if self.render_mode == "human":
             self.render()
         return self._obs(info), info
@@ -350,15 +401,13 @@ class CorridorTrackingEnv(gym.Env):
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         # Plain-float arithmetic where numpy would only add call overhead on 2- and 5-vectors
         # (the same operations as np.clip / array subtraction, so the same values).
+        if self._needs_reset:
+            raise ResetNeeded("call reset() before step(): the env has no episode (never reset, or "
+                              "its last reset failed)")
         if type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind == "f":
             a0, a1 = action.tolist()      # fast path (float32 -> float is exact, as via float64)
         else:
-            a = np.asarray(action, dtype=np.float64)
-            if a.shape != (2,):
-                a = a.reshape(-1) if a.size == 2 else a
-                if a.shape != (2,):
-                    raise ValueError(f"action must have shape (2,), got {np.shape(action)}")
-            a0, a1 = a.tolist()
+            a0, a1 = _action_pair(action)
         if not (math.isfinite(a0) and math.isfinite(a1)):
             raise ValueError(f"action must be finite, got {action!r}")
         lim = self.params.torque_limit
@@ -378,8 +427,8 @@ class CorridorTrackingEnv(gym.Env):
         dX = (x - ref[0], y - ref[1], th - ref[2], v - ref[3], w - ref[4])
         dtau = (t0 - tau_ref[5], t1 - tau_ref[6])
         S = abs(errors[0]) - self._d_safe
-        stage = (quadratic(dX, self._Q) + quadratic(dtau, self._R)
-                 + (self._penalty(S) if S > 0.0 else 0.0))
+        stage = saturate(quadratic(dX, self._Q) + quadratic(dtau, self._R)
+                         + (self._penalty(S) if S > 0.0 else 0.0))   # <= COST_CAP, never inf
         info = self._info(errors, stage_cost=stage)
         terminated = bool(self.terminate_on_collision and info["collision"])
         truncated = self._k >= self.n_samples - 1
@@ -463,11 +512,56 @@ class CorridorTrackingEnv(gym.Env):
         return state
 
 
-def _finite(name: str, value: Any) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return v
+class ResetArgumentCheck(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Rejects bad ``reset`` arguments before any wrapper below sees the call (``gym.make`` adds it).
+
+    ``gym.make`` puts gymnasium's ``PassiveEnvChecker`` directly around the env. In gymnasium 1.4
+    its ``reset`` marks the first-reset check as done *before* calling the env and keeps the
+    returned ``(obs, info)`` for its first-step check. A first ``reset`` that raises (say a NaN
+    initial error) therefore leaves the checker with no data, and the first ``step`` after the next,
+    valid reset fails inside the checker with ``TypeError: cannot unpack non-iterable NoneType
+    object``. (``OrderEnforcing`` also sets its flag before calling.) Validating here, outermost,
+    with the env's own :meth:`CorridorTrackingEnv.check_reset_arguments`, means the layers below
+    only ever see valid resets; the env itself validates before it changes any state.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[Any, dict[str, Any]]:
+        self.env.unwrapped.check_reset_arguments(seed, options)
+        return self.env.reset(seed=seed, options=options)
+
+
+def _action_pair(action: Any) -> tuple[float, float]:
+    """The two entries of an action given as anything but a float ndarray of shape (2,).
+
+    Accepted: integers and floats of any precision (Python or numpy) in an array, list or tuple
+    (or an array-like such as a tensor) of size 2, e.g. shape (1, 2). Rejected: bools, complex
+    numbers, strings (numeric strings too) and other objects
+    (:class:`~corridor_env.params.ParameterTypeError`), other sizes and scalars (ValueError)."""
+    bad = ParameterTypeError(f"action must be 2 real numbers (integers or floats; no bools, complex "
+                             f"numbers or strings), got {action!r}")
+    if isinstance(action, np.ndarray):
+        arr = action
+    elif isinstance(action, (list, tuple)):
+        flat = np.asarray(action, dtype=object).ravel()
+        if not all(is_real(x) or (isinstance(x, np.ndarray) and x.ndim == 0 and x.dtype.kind in "iuf")
+                   for x in flat):
+            raise bad
+        arr = flat.astype(np.float64)
+    elif isinstance(action, (str, bytes, numbers.Number, np.generic)) and not is_real(action):
+        raise bad                                   # a real scalar fails the shape check below
+    else:
+        try:
+            arr = np.asarray(action)
+        except (TypeError, ValueError):
+            raise bad from None
+    if arr.dtype.kind not in "iuf":
+        raise bad
+    if arr.size != 2:
+        raise ValueError(f"action must have shape (2,), got {np.shape(action)}")
+    a0, a1 = arr.reshape(2).astype(np.float64).tolist()
+    return a0, a1

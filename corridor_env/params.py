@@ -1,13 +1,24 @@
-"""Robot and aisle parameters (docs/formulation.md §1, §2) as a frozen, validated dataclass."""
+"""Robot and aisle parameters (docs/formulation.md §1, §2) as a frozen, validated dataclass, and the
+one set of input checks (type, finiteness, physical range) every module of the env uses."""
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import numbers
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
+
+
+class ParameterTypeError(TypeError, ValueError):
+    """An input of the wrong type (a string for a number, a float for a count, ...).
+
+    A ``TypeError``, and a ``ValueError`` as well, so that one ``except ValueError`` still catches
+    every rejected input, as it did when wrong types raised ValueError."""
 
 
 def is_real(value: object) -> bool:
@@ -20,12 +31,91 @@ def is_integer(value: object) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
 
 
+def _interval(low: float, high: float, low_open: bool, unit: str) -> str:
+    text = f"{'(' if low_open else '['}{low:g}, {high:g}]"
+    return f"{text} {unit}" if unit else text
+
+
+def check_real(name: str, value: object, low: float = -math.inf, high: float = math.inf, *,
+               unit: str = "", low_open: bool = False) -> float:
+    """``value`` as a float, or an error naming ``name``: :class:`ParameterTypeError` for a non-number
+    (bools and strings included), ``ValueError`` for NaN, inf or a value outside ``[low, high]``
+    (``(low, high]`` with ``low_open``)."""
+    if not is_real(value):
+        raise ParameterTypeError(f"{name} must be a real number, got {value!r}")
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except OverflowError:
+        v = math.inf
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if v < low or v > high or (low_open and v == low):
+        raise ValueError(f"{name} must be in {_interval(low, high, low_open, unit)}, got {value!r}")
+    return v
+
+
+def check_integer(name: str, value: object, low: int, high: int, *, unit: str = "") -> int:
+    """``value`` as an int in ``[low, high]``, or an error naming ``name`` (floats such as 2.0, bools
+    and strings are :class:`ParameterTypeError`)."""
+    if not is_integer(value):
+        raise ParameterTypeError(f"{name} must be an integer, got {value!r}")
+    v = int(value)  # type: ignore[call-overload]
+    if v < low or v > high:
+        raise ValueError(f"{name} must be an integer in {_interval(low, high, False, unit)}, got {value!r}")
+    return v
+
+
+def check_bool(name: str, value: object) -> bool:
+    """``value`` as a bool; anything but ``True``/``False`` (or numpy bools) is a
+    :class:`ParameterTypeError` naming ``name`` (``"no"`` is not False)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ParameterTypeError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
+    """``value`` if it is one of the strings ``choices``, else an error naming ``name``."""
+    if not isinstance(value, str):
+        raise ParameterTypeError(f"{name} must be one of {choices}, got {value!r}")
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {choices}, got {value!r}")
+    return value
+
+
+#: Longest episode accepted, in samples (83 min at the paper's T_s = 0.05 s; its longest run is 1280).
+MAX_N_SAMPLES: int = 100_000
+#: Longest preview accepted, in steps (the paper's N_p is 20).
+MAX_HORIZON: int = 1_000
+
+#: Accepted range of each robot parameter (inclusive; unit in the field docs). Wide enough for any
+#: wheeled robot from a 100 g toy to a 100 t carrier, narrow enough that an episode of up to
+#: ``MAX_N_SAMPLES`` samples at full torque keeps every state, observation (float32) and reward
+#: finite: the largest acceleration is 2 torque_limit / (mass wheel_radius) <= 4e8 m/s².
+ROBOT_PARAM_RANGES: Mapping[str, tuple[float, float]] = MappingProxyType({
+    "mass": (0.1, 1e5),
+    "inertia": (1e-4, 1e6),
+    "wheel_radius": (0.005, 2.0),
+    "half_track": (0.01, 10.0),
+    "robot_width": (0.01, 10.0),
+    "aisle_width": (0.01, 20.0),
+    "safety_margin": (0.0, 10.0),
+    "dt": (1e-4, 1.0),
+    "torque_limit": (1e-3, 1e5),
+    "robot_length": (0.01, 20.0),
+})
+_UNITS = {"mass": "kg", "inertia": "kg·m²", "dt": "s", "torque_limit": "N·m"}
+
+
 @dataclass(frozen=True)
 class RobotParams:
     """Physical parameters of the container-transfer robot and its aisle.
 
-    Defaults are the paper's values (docs/formulation.md §1). Every field is validated on construction;
-    an invalid value raises ``ValueError`` naming the field.
+    Defaults are the paper's values (docs/formulation.md §1). Every field is validated on
+    construction: a non-number raises :class:`ParameterTypeError`, a value outside its
+    :data:`ROBOT_PARAM_RANGES` entry ``ValueError``, both naming the field. Ranges (inclusive):
+    mass 0.1-1e5 kg, inertia 1e-4-1e6 kg·m², wheel_radius 0.005-2 m, half_track 0.01-10 m,
+    robot_width 0.01-10 m, aisle_width 0.01-20 m (and wider than the robot), safety_margin 0-10 m
+    (and d_safe > 0), dt 1e-4-1 s, torque_limit 1e-3-1e5 N·m, robot_length 0.01-20 m.
 
     Attributes:
         mass: m, kg.
@@ -57,17 +147,11 @@ class RobotParams:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            if not is_real(value):
-                raise ValueError(f"{f.name} must be a real number, got {value!r}")
-            if not math.isfinite(value):
-                raise ValueError(f"{f.name} must be finite, got {value!r}")
-            object.__setattr__(self, f.name, float(value))
-        for name in ("mass", "inertia", "wheel_radius", "half_track", "robot_width",
-                     "aisle_width", "dt", "torque_limit", "robot_length"):
-            if getattr(self, name) <= 0.0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
-        if self.safety_margin < 0.0:
-            raise ValueError(f"safety_margin must be non-negative, got {self.safety_margin!r}")
+            low, high = ROBOT_PARAM_RANGES[f.name]
+            if is_real(value) and value <= 0.0 and low > 0.0:
+                raise ValueError(f"{f.name} must be positive, got {value!r}")
+            object.__setattr__(self, f.name, check_real(f.name, value, low, high,
+                                                        unit=_UNITS.get(f.name, "m")))
         if self.robot_width >= self.aisle_width:
             raise ValueError(
                 f"robot_width ({self.robot_width}) must be smaller than aisle_width "
@@ -97,6 +181,15 @@ class RobotParams:
     def replace(self, **changes: float) -> RobotParams:
         """Return a copy with some fields changed (validated)."""
         return dataclasses.replace(self, **changes)
+
+    def with_substep(self, n: int) -> RobotParams:
+        """A copy with ``dt / n``: the sub-step of a plant that integrates one sample in ``n`` steps.
+
+        Not range-checked (a sub-step may be shorter than the smallest sampling period accepted
+        from users); ``n`` itself is a validated ``substeps`` count."""
+        out = copy.copy(self)
+        object.__setattr__(out, "dt", self.dt / check_integer("substeps", n, 1, 10**6))
+        return out
 
 
 ROBOT_PARAM_NAMES: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(RobotParams))

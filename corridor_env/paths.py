@@ -15,11 +15,32 @@ import dataclasses
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from corridor_env.dynamics import inverse_dynamics
-from corridor_env.params import RobotParams, is_real
+from corridor_env.params import ParameterTypeError, RobotParams, check_integer, check_real, is_real
+
+#: Accepted path parameters (inclusive): any aisle a wheeled robot drives, bounded so that the
+#: reference, the preview in the observation (float32) and the reward stay finite.
+#: Largest reference speed, m/s.
+MAX_SPEED = 20.0
+#: Largest reference yaw rate |omega_ref|, rad/s.
+MAX_YAW_RATE = 10.0
+#: Largest |coordinate| of a start point, circle centre or waypoint, m.
+MAX_COORDINATE = 1e6
+#: Largest |angle| of a line direction, circle phase or start heading, rad (one full turn).
+MAX_ANGLE = 2.0 * math.pi
+#: Largest curvature of a :class:`CurvaturePath`, 1/m (a 5 cm turning radius).
+MAX_CURVATURE = 20.0
+#: Shortest segment and longest total length of a :class:`CurvaturePath`, m.
+MIN_SEGMENT_LENGTH, MAX_PATH_LENGTH = 1e-3, 1e4
+#: Most waypoints of a :class:`WaypointPath`.
+MAX_WAYPOINTS = 10_000
+#: Largest magnitude of any value ``ReferencePath.evaluate`` may return (a user path beyond it
+#: would overflow the float32 observation or the reward).
+MAX_REFERENCE_VALUE = 1e9
 
 
 class ReferencePath(ABC):
@@ -40,6 +61,9 @@ class ReferencePath(ABC):
         ev = np.asarray(self.evaluate(t), dtype=np.float64)
         if ev.shape != (n, 7) or not np.all(np.isfinite(ev)):
             raise ValueError(f"{type(self).__name__}.evaluate must return finite (n, 7), got {ev.shape}")
+        if np.any(np.abs(ev) > MAX_REFERENCE_VALUE):
+            raise ValueError(f"{type(self).__name__}.evaluate returned values beyond "
+                             f"{MAX_REFERENCE_VALUE:g} in magnitude (samples {k}..{k + n - 1})")
         return ev[:, :5].copy(), inverse_dynamics(ev[:, 5], ev[:, 6], params)
 
     def reference(self, k: int, params: RobotParams) -> tuple[np.ndarray, np.ndarray]:
@@ -52,11 +76,21 @@ class ReferencePath(ABC):
         return dataclasses.replace(self, **changes)  # type: ignore[type-var]
 
 
-def _check_finite(obj: object, *names: str) -> None:
-    for name in names:
-        value = getattr(obj, name)
-        if not is_real(value) or not math.isfinite(value):
-            raise ValueError(f"{name} must be a finite number, got {value!r}")
+def _check_fields(obj: object, **ranges: tuple[float, float]) -> None:
+    """Validate and store as floats the named fields of a frozen path (ranges inclusive)."""
+    for name, (low, high) in ranges.items():
+        object.__setattr__(obj, name, check_real(name, getattr(obj, name), low, high))
+
+
+def _check_speed(obj: Any) -> None:
+    value = obj.speed
+    if is_real(value) and value <= 0.0:
+        raise ValueError(f"speed must be positive, got {value!r}")
+    object.__setattr__(obj, "speed", check_real("speed", value, 0.0, MAX_SPEED, unit="m/s", low_open=True))
+
+
+_XY = (-MAX_COORDINATE, MAX_COORDINATE)
+_ANGLE = (-MAX_ANGLE, MAX_ANGLE)
 
 
 @dataclass(frozen=True)
@@ -69,9 +103,8 @@ class LinePath(ReferencePath):
     y0: float = 0.0
 
     def __post_init__(self) -> None:
-        _check_finite(self, "speed", "angle", "x0", "y0")
-        if self.speed <= 0.0:
-            raise ValueError(f"speed must be positive, got {self.speed!r}")
+        _check_speed(self)
+        _check_fields(self, angle=_ANGLE, x0=_XY, y0=_XY)
 
     def evaluate(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64)
@@ -98,11 +131,15 @@ class CirclePath(ReferencePath):
     cy: float = 0.0
 
     def __post_init__(self) -> None:
-        _check_finite(self, "radius", "angular_rate", "phase", "cx", "cy")
+        _check_fields(self, radius=(-math.inf, math.inf), angular_rate=(-MAX_YAW_RATE, MAX_YAW_RATE),
+                      phase=_ANGLE, cx=_XY, cy=_XY)
         if self.radius <= 0.0:
             raise ValueError(f"radius must be positive, got {self.radius!r}")
         if self.angular_rate == 0.0:
             raise ValueError("angular_rate must be non-zero")
+        if self.radius * abs(self.angular_rate) > MAX_SPEED:
+            raise ValueError(f"radius * |angular_rate| = {self.radius * abs(self.angular_rate):g} m/s: the "
+                             f"reference speed must be at most {MAX_SPEED:g} m/s")
 
     def evaluate(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64)
@@ -129,12 +166,13 @@ class WaypointPath(ReferencePath):
     speed: float = 0.5
 
     def __post_init__(self) -> None:
-        _check_finite(self, "speed")
-        if self.speed <= 0.0:
-            raise ValueError(f"speed must be positive, got {self.speed!r}")
-        pts = np.asarray(self.waypoints, dtype=np.float64)
+        _check_speed(self)
+        pts = _real_array("waypoints", self.waypoints)
         if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2 or not np.all(np.isfinite(pts)):
             raise ValueError("waypoints must be at least two finite (x, y) pairs")
+        check_integer("number of waypoints", len(pts), 2, MAX_WAYPOINTS)
+        if np.any(np.abs(pts) > MAX_COORDINATE):
+            raise ValueError(f"waypoints must lie within ±{MAX_COORDINATE:g} m")
         if np.any(np.linalg.norm(np.diff(pts, axis=0), axis=1) <= 0.0):
             raise ValueError("waypoints must not repeat consecutively")
         object.__setattr__(self, "waypoints", tuple(map(tuple, pts.tolist())))
@@ -154,6 +192,17 @@ class WaypointPath(ReferencePath):
         out[:, 2] = heading[idx]
         out[:, 3] = self.speed
         return out
+
+
+def _real_array(name: str, value: object) -> np.ndarray:
+    """``value`` as a float array; strings, bools and other non-numbers are a ParameterTypeError."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        arr = np.asarray(None)
+    if arr.dtype.kind not in "iuf":
+        raise ParameterTypeError(f"{name} must be real numbers, got {value!r}")
+    return arr.astype(np.float64)
 
 
 PATH_TYPES: dict[str, type[ReferencePath]] = {
@@ -206,17 +255,21 @@ class CurvaturePath(ReferencePath):
     heading0: float = 0.0
 
     def __post_init__(self) -> None:
-        _check_finite(self, "speed", "x0", "y0", "heading0")
-        if self.speed <= 0.0:
-            raise ValueError(f"speed must be positive, got {self.speed!r}")
-        try:
-            seg = np.asarray(self.segments, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError("segments must be (length, kappa_start, kappa_end) triples") from None
+        _check_speed(self)
+        _check_fields(self, x0=_XY, y0=_XY, heading0=_ANGLE)
+        seg = _real_array("segments", self.segments)
         if seg.ndim != 2 or seg.shape[1] != 3 or seg.shape[0] < 1 or not np.all(np.isfinite(seg)):
             raise ValueError("segments must be at least one finite (length, kappa_start, kappa_end) triple")
         if np.any(seg[:, 0] <= 0.0):
             raise ValueError("segments lengths must be positive")
+        if np.any(seg[:, 0] < MIN_SEGMENT_LENGTH) or seg[:, 0].sum() > MAX_PATH_LENGTH:
+            raise ValueError(f"segments lengths must be at least {MIN_SEGMENT_LENGTH:g} m and sum to at "
+                             f"most {MAX_PATH_LENGTH:g} m, got a shortest {seg[:, 0].min():g} m and a "
+                             f"total {seg[:, 0].sum():g} m")
+        kappa = float(np.abs(seg[:, 1:]).max())
+        if kappa > MAX_CURVATURE or self.speed * kappa > MAX_YAW_RATE:
+            raise ValueError(f"segments curvatures must be at most {MAX_CURVATURE:g} 1/m with speed * "
+                             f"|kappa| <= {MAX_YAW_RATE:g} rad/s, got |kappa| = {kappa:g} 1/m")
         object.__setattr__(self, "segments", tuple(tuple(r) for r in seg.tolist()))
         # Knot table: s, theta, kappa, dkappa/ds, x, y at the start of each sub-interval.
         s_k, th_k, ka_k, dk_k = [], [], [], []

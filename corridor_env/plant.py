@@ -35,22 +35,49 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 
 from corridor_env import dynamics
-from corridor_env.params import RobotParams, is_integer, is_real
+from corridor_env.params import (
+    ROBOT_PARAM_RANGES,
+    RobotParams,
+    check_choice,
+    check_integer,
+    check_real,
+)
 
 GRAVITY = 9.81
 V_EPS = 0.01
 INTEGRATORS = ("euler", "rk4")
+#: Longest input delay accepted, samples (2.5 s at the paper's T_s).
+MAX_INPUT_DELAY = 50
+#: Most sub-steps per sample accepted.
+MAX_SUBSTEPS = 100
 
 Scalar = float | tuple[float, float]
+#: Accepted range of each numeric effect (inclusive): physical values with ample room, bounded so
+#: that no accepted setting can drive the state, observation or reward to inf.
+EFFECT_RANGES: Mapping[str, tuple[float, float, str]] = MappingProxyType({
+    "payload_mass": (0.0, 1e5, "kg"),
+    "payload_inertia": (0.0, 1e6, "kg·m²"),
+    "rolling_resistance": (0.0, 1.0, ""),
+    "viscous_friction": (0.0, 1e5, "N·s/m"),
+    "torque_bias_r": (-1e5, 1e5, "N·m"),
+    "torque_bias_l": (-1e5, 1e5, "N·m"),
+    "torque_noise_std": (0.0, 1e5, "N·m"),
+    "actuator_lag": (0.0, 10.0, "s"),
+    "input_delay": (0, MAX_INPUT_DELAY, "samples"),
+    "noise_position": (0.0, 1.0, "m"),
+    "noise_heading": (0.0, math.pi, "rad"),
+    "noise_velocity": (0.0, 10.0, "m/s"),
+    "noise_yaw_rate": (0.0, 10.0, "rad/s"),
+})
 _FLOAT_FIELDS = ("payload_mass", "payload_inertia", "rolling_resistance", "viscous_friction",
                  "torque_bias_r", "torque_bias_l", "torque_noise_std", "actuator_lag",
                  "noise_position", "noise_heading", "noise_velocity", "noise_yaw_rate")
-_SIGNED = ("torque_bias_r", "torque_bias_l")
 _INT_FIELDS = ("input_delay",)
 _NOISE = ("noise_position", "noise_heading", "noise_velocity", "noise_yaw_rate")
 
@@ -60,7 +87,14 @@ class PlantEffects:
     """Plant-effect settings (all off by default); see the module docstring for the models.
 
     Each numeric field is a value or a ``(low, high)`` range for a uniform per-episode draw.
-    Invalid values raise ``ValueError`` naming the field.
+    Invalid values raise ``ValueError`` naming the field (:class:`~corridor_env.params.ParameterTypeError`
+    for a wrong type). Accepted values (:data:`EFFECT_RANGES`, inclusive): payload_mass 0-1e5 kg,
+    payload_inertia 0-1e6 kg·m², rolling_resistance 0-1, viscous_friction 0-1e5 N·s/m,
+    torque_bias_r/l ±1e5 N·m, torque_noise_std 0-1e5 N·m, actuator_lag 0-10 s, input_delay an
+    integer 0-50 samples, noise_position 0-1 m, noise_heading 0-π rad, noise_velocity 0-10 m/s,
+    noise_yaw_rate 0-10 rad/s, substeps an integer 1-100. With the robot's parameters
+    (:class:`Plant`) the payload must keep mass and inertia within their ranges, and the viscous
+    friction must keep the explicit integration stable (see :func:`check_effects`).
     """
 
     payload_mass: Scalar = 0.0
@@ -84,13 +118,9 @@ class PlantEffects:
             value = getattr(self, name)
             if value is None and name == "payload_inertia":
                 continue
-            object.__setattr__(self, name, _check(name, value, integer=name in _INT_FIELDS,
-                                                  signed=name in _SIGNED))
-        if self.integrator not in INTEGRATORS:
-            raise ValueError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
-        if not is_integer(self.substeps) or self.substeps < 1:
-            raise ValueError(f"substeps must be a positive integer, got {self.substeps!r}")
-        object.__setattr__(self, "substeps", int(self.substeps))
+            object.__setattr__(self, name, _check(name, value))
+        check_choice("integrator", self.integrator, INTEGRATORS)
+        object.__setattr__(self, "substeps", check_integer("substeps", self.substeps, 1, MAX_SUBSTEPS))
 
     @classmethod
     def from_any(cls, value: PlantEffects | Mapping[str, Any] | None, **overrides: Any) -> PlantEffects:
@@ -164,21 +194,14 @@ def _zero(value: Any) -> bool:
     return value == 0
 
 
-def _check(name: str, value: Any, integer: bool, signed: bool) -> Any:
+def _check(name: str, value: Any) -> Any:
+    """A validated value or ``(low, high)`` range of the effect ``name`` (:data:`EFFECT_RANGES`)."""
+    lo_ok, hi_ok, unit = EFFECT_RANGES[name]
+
     def one(v: Any) -> float | int:
-        if not is_real(v):
-            raise ValueError(f"{name} must be a number or a (low, high) pair, got {value!r}")
-        if integer:
-            if float(v) != int(v):
-                raise ValueError(f"{name} must be an integer, got {value!r}")
-            v = int(v)
-        elif not math.isfinite(float(v)):
-            raise ValueError(f"{name} must be finite, got {value!r}")
-        else:
-            v = float(v)
-        if not signed and v < 0:
-            raise ValueError(f"{name} must be non-negative, got {value!r}")
-        return v
+        if name in _INT_FIELDS:
+            return check_integer(name, v, int(lo_ok), int(hi_ok), unit=unit)
+        return check_real(name, v, lo_ok, hi_ok, unit=unit)
 
     if isinstance(value, (tuple, list)):
         if len(value) != 2:
@@ -190,10 +213,49 @@ def _check(name: str, value: Any, integer: bool, signed: bool) -> Any:
     return one(value)
 
 
+def _upper(value: Any) -> Any:
+    return value[1] if isinstance(value, tuple) else value
+
+
+def check_effects(effects: PlantEffects, params: RobotParams) -> None:
+    """Checks of the effects against the robot (ValueError naming the effect), for the worst draw
+    of every range:
+
+    * the loaded mass and inertia stay within :data:`~corridor_env.params.ROBOT_PARAM_RANGES`;
+    * the viscous friction keeps the explicit integration stable. Per wheel it adds the linear
+      decay rates ``2 b / m`` (v) and ``2 b L² / I`` (omega); Euler and RK4 with sub-step
+      ``h = dt / substeps`` stay bounded for ``h * rate <= 2``, i.e.
+      ``b <= min(m, I / L²) / h`` (4000 N·s/m for the paper's robot at 0.05 s). Beyond it the
+      simulated robot would oscillate with growing amplitude to inf; more ``substeps`` raise the
+      bound. (Rolling resistance is bounded, c_rr g, and cannot diverge.)
+    """
+    m_max, i_max = ROBOT_PARAM_RANGES["mass"][1], ROBOT_PARAM_RANGES["inertia"][1]
+    payload = _upper(effects.payload_mass)
+    if params.mass + payload > m_max:
+        raise ValueError(f"payload_mass: mass + payload_mass = {params.mass + payload:g} kg exceeds "
+                         f"the largest mass {m_max:g} kg")
+    p_inertia = effects.payload_inertia
+    name = "payload_inertia"
+    if p_inertia is None:
+        spread = params.robot_length ** 2 + params.robot_width ** 2
+        p_inertia, name = payload * spread / 12.0, "payload_mass"
+    if params.inertia + _upper(p_inertia) > i_max:
+        raise ValueError(f"{name}: inertia + payload inertia = {params.inertia + _upper(p_inertia):g} "
+                         f"kg·m² exceeds the largest inertia {i_max:g} kg·m²")
+    h = params.dt / effects.substeps
+    b_max = min(params.mass, params.inertia / params.half_track ** 2) / h
+    if _upper(effects.viscous_friction) > b_max:
+        raise ValueError(f"viscous_friction {_upper(effects.viscous_friction):g} N·s/m makes the "
+                         f"integration unstable at sub-step {h:g} s: it must be at most "
+                         f"min(mass, inertia / half_track²) * substeps / dt = {b_max:.4g} N·s/m "
+                         f"(raise substeps for more)")
+
+
 class Plant:
     """The true plant of one env: per-episode effect values, actuator lag and delay state."""
 
     def __init__(self, effects: PlantEffects, params: RobotParams) -> None:
+        check_effects(effects, params)
         self.effects = effects
         self.nominal_params = params
         self.values: dict[str, Any] = {}
@@ -212,7 +274,7 @@ class Plant:
         v = self.values
         p = self.nominal_params
         self.params = p.replace(mass=p.mass + v["payload_mass"], inertia=p.inertia + v["payload_inertia"])
-        self._sub_params = self.params.replace(dt=self.params.dt / v["substeps"])
+        self._sub_params = self.params.with_substep(v["substeps"])
         self.active = not nominal_dynamics(v)
         self.noisy = has_noise(v)
         self._buffer = [np.zeros(2) for _ in range(v["input_delay"])]

@@ -13,6 +13,7 @@ from types import MappingProxyType
 from typing import Any
 
 from corridor_env.costs import VARIANTS
+from corridor_env.params import MAX_N_SAMPLES, check_choice, check_integer
 from corridor_env.paths import ReferencePath, make_path
 
 
@@ -34,8 +35,7 @@ class Scenario:
     def __post_init__(self) -> None:
         object.__setattr__(self, "path_params", MappingProxyType(dict(self.path_params)))
         object.__setattr__(self, "robot_overrides", MappingProxyType(dict(self.robot_overrides)))
-        if self.n_samples < 2:
-            raise ValueError(f"n_samples must be at least 2, got {self.n_samples}")
+        check_integer("n_samples", self.n_samples, 2, MAX_N_SAMPLES)
 
     def __reduce__(self) -> tuple[Any, ...]:
         """Pickle and deep-copy through the constructor (a ``mappingproxy`` does not pickle)."""
@@ -73,7 +73,7 @@ SCENARIOS: Mapping[str, Scenario] = MappingProxyType({
 })
 
 # ---------------------------------------------------------------------------- curving aisles
-# Beyond the paper: aisles whose corridor follows a curving path (CurvaturePath,
+# Beyond the paper (docs/formulation.md §8): aisles whose corridor follows a curving path (CurvaturePath,
 # clothoid transitions so omega_ref is continuous). Start inside the corridor (0.04 m, as the
 # nominal scenarios), simulation parameter set, ±50 N·m. Episode: the whole path, plus 1 s.
 
@@ -121,9 +121,7 @@ MULTI_IC_STUDIES: Mapping[str, tuple[str, Mapping[str, Any]]] = MappingProxyType
 
 def get_scenario(name: str) -> Scenario:
     """Look up a scenario by name."""
-    if name not in SCENARIOS:
-        raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}, got {name!r}")
-    return SCENARIOS[name]
+    return SCENARIOS[check_choice("scenario", name, tuple(sorted(SCENARIOS)))]
 
 
 def episodes_of(name: str) -> tuple[str, dict[str, Any], list[dict[str, float] | None]]:
