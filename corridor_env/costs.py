@@ -30,17 +30,18 @@ NMPC_VARIANTS: tuple[str, ...] = VARIANTS + EXTRA_VARIANTS
 #: on a bounded episode reaches (the improved penalty reaches it only at a slack of ~3e7 m), low
 #: enough that ``reward_scale * COST_CAP`` (reward_scale <= 1e6) is finite even in float32.
 COST_CAP: float = 1e30
-#: Slacks and errors are clipped at this magnitude (m, rad, m/s, ...) before they are squared or
-#: cubed, so no term can overflow; with the paper's weights every term is past COST_CAP there.
+#: Numeric slacks are clipped at this value (m) before they are squared and cubed, so that no
+#: term raises OverflowError; with the paper's weights the penalty is past COST_CAP well before.
 _S_CAP = 1e15
 
 
 def saturate(value: Any) -> Any:
-    """A numeric cost clipped to :data:`COST_CAP` (inf becomes the cap; NaN stays NaN)."""
+    """A numeric cost clipped to :data:`COST_CAP` (inf becomes the cap; NaN stays NaN; CasADi
+    expressions pass unchanged)."""
+    if type(value) is float or is_real(value):
+        return COST_CAP if value > COST_CAP else value
     if isinstance(value, np.ndarray):
         return np.minimum(value, COST_CAP)
-    if is_real(value) and value > COST_CAP:
-        return COST_CAP
     return value
 
 
@@ -75,18 +76,25 @@ class SlackPenalty:
 
         Numbers and arrays are evaluated overflow-safe: never an ``OverflowError`` (``S**3`` of a
         Python float raises one beyond ~1e102), never inf for a finite ``S``: ``S`` is clipped at
-        1e15 m and the value saturates at :data:`COST_CAP`. A negative numeric ``S`` raises
-        ValueError; NaN gives NaN. CasADi symbols get the plain polynomial.
+        1e15 m and the value saturates at :data:`COST_CAP` (below both, the plain polynomial to the
+        bit). A negative numeric ``S`` raises ValueError; NaN gives NaN. CasADi symbols get the
+        plain polynomial.
         """
-        if is_real(S) or isinstance(S, np.ndarray):
+        if is_real(S):
+            s = float(S)
+            if s < 0.0:
+                raise ValueError(f"S must be non-negative, got {S!r}")
+            if s > _S_CAP:               # s**3 of a float past ~1e102 raises OverflowError
+                s = _S_CAP
+            value = self.lambda_lin * s + self.rho_base * s**2 + self.rho_base * self.gamma * s**3
+            return COST_CAP if value > COST_CAP else value
+        if isinstance(S, np.ndarray):
             s = np.asarray(S, dtype=np.float64)
             if np.any(s < 0.0):
                 raise ValueError(f"S must be non-negative, got {S!r}")
-            s = np.minimum(s, _S_CAP)     # beyond it the penalty is above COST_CAP anyway
-            with np.errstate(over="ignore"):
-                value = self.lambda_lin * s + self.rho_base * s * s + self.rho_base * self.gamma * s * s * s
-            value = np.minimum(value, COST_CAP)
-            return float(value) if value.ndim == 0 else value
+            s = np.minimum(s, _S_CAP)
+            return np.minimum(self.lambda_lin * s + self.rho_base * s**2 + self.rho_base * self.gamma * s**3,
+                              COST_CAP)
         return self.lambda_lin * S + self.rho_base * S**2 + self.rho_base * self.gamma * S**3
 
 
@@ -168,12 +176,11 @@ def get_parameter_set(name: str) -> ParameterSet:
 def quadratic(err: Sequence[Any], weights: Sequence[float]) -> Any:
     """``sum_j w_j * err_j^2`` for a diagonal weight (floats, arrays or CasADi symbols).
 
-    Numeric results saturate at :data:`COST_CAP` (finite inputs never give inf)."""
+    Numeric results saturate at :data:`COST_CAP` (finite inputs never give inf: a float product
+    that overflows is inf, never an exception, and inf is clipped)."""
     total = 0.0
     for e, w in zip(err, weights, strict=True):
         if w != 0.0:
-            if is_real(e) and abs(e) > _S_CAP:
-                e = math.copysign(_S_CAP, e)   # w e² is past the cap anyway; avoids inf
             total = total + w * e * e
     return saturate(total)
 

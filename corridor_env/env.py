@@ -12,7 +12,7 @@ from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
 from corridor_env import dynamics
-from corridor_env.costs import ParameterSet, get_parameter_set, quadratic, saturate
+from corridor_env.costs import COST_CAP, ParameterSet, get_parameter_set, quadratic
 from corridor_env.footprint import AisleClearance
 from corridor_env.geometry import HEADING_REFERENCES, chord_headings, tracking_errors_scalar
 from corridor_env.observation import (  # noqa: F401  (the layout names, importable from here too)
@@ -67,7 +67,10 @@ class CorridorTrackingEnv(gym.Env):
     | 1   | tau_l / torque_limit    | -1  | 1   |
 
     Finite out-of-range actions are clipped (``info["torque"]`` is the applied torque in N·m);
-    NaN or inf raise ``ValueError``.
+    NaN or inf raise ``ValueError``. Integers and floats of any numpy precision are accepted (in an
+    array, list or tuple of size 2); bools, complex numbers and strings (numeric ones too) raise
+    ``TypeError``. ``step`` before the first successful ``reset`` raises
+    ``gymnasium.error.ResetNeeded``.
 
     ## Observation Space
 
@@ -109,7 +112,9 @@ class CorridorTrackingEnv(gym.Env):
     ``S = max(0, |e_lat,k+1| - d_safe)``, with the weights of the scenario's paper parameter set
     (the heading error is the unwrapped global difference, as in the NMPC). The state term is
     taken after the action so that it depends on it; summed over an episode this is the NMPC's
-    objective but for the constant initial-state term and the terminal weight.
+    objective but for the constant initial-state term and the terminal weight. Each cost term and
+    the stage cost saturate at ``corridor_env.costs.COST_CAP`` = 1e30 (reached only by a robot
+    thousands of kilometres off the path), so every reward is finite, in float32 too.
 
     ## Starting State
 
@@ -172,13 +177,27 @@ class CorridorTrackingEnv(gym.Env):
       the tracking errors.
     * ``parameter_set``: ``"simulation"`` or ``"hardware"`` weights for the reward
       (default: the scenario's).
-    * ``reward_scale``: factor on the stage cost (default 1e-3).
-    * ``terminate_on_collision``: end the episode on a wall collision of the centre.
+    * ``reward_scale``: factor on the stage cost (default 1e-3; at most 1e6).
+    * ``terminate_on_collision``: end the episode on a wall collision of the centre (a bool:
+      ``"no"`` is an error, not False).
     * ``initial_error_range``: ``(max |e_lat,0|, max |e_psi,0|)`` for seeded uniform draws.
-    * ``render_mode``: ``"rgb_array"`` or ``"human"``.
+    * ``render_mode``: ``"rgb_array"`` or ``"human"`` (``gymnasium.wrappers.RecordVideo`` needs
+      moviepy: ``pip install "corridor-nmpc[video]"``).
     * Overrides: any :class:`~corridor_env.params.RobotParams` field (``mass``, ``torque_limit``,
       ...), any parameter of the scenario's path (``speed``, ``angle``, ``radius``,
       ``angular_rate``, ...), ``initial_lateral_error``, ``initial_heading_error``, ``n_samples``.
+
+    Every argument is validated on construction: a wrong type raises ``TypeError``
+    (:class:`~corridor_env.params.ParameterTypeError`, also a ``ValueError``), a wrong value
+    ``ValueError``, both naming the argument. Accepted ranges, chosen physical and such that no
+    accepted input can give a non-finite observation or reward: the robot parameters'
+    (:data:`~corridor_env.params.ROBOT_PARAM_RANGES`), the plant effects'
+    (:data:`~corridor_env.plant.EFFECT_RANGES`), the paths' (:mod:`corridor_env.paths`), ``horizon``
+    1-1000 steps, ``n_samples`` 2-100000 samples, ``|initial_lateral_error| <= aisle_width`` and
+    ``|initial_heading_error| <= 2 pi`` (also as reset options and in ``initial_error_range``).
+    ``reset`` checks its seed and options before it changes anything, so a rejected reset leaves
+    the env as it was; through ``gym.make`` the outermost :class:`ResetArgumentCheck` rejects them
+    before gymnasium's env checker is called.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
@@ -404,7 +423,8 @@ class CorridorTrackingEnv(gym.Env):
         if self._needs_reset:
             raise ResetNeeded("call reset() before step(): the env has no episode (never reset, or "
                               "its last reset failed)")
-        if type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind == "f":
+        if (type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind == "f"
+                and action.itemsize <= 8):
             a0, a1 = action.tolist()      # fast path (float32 -> float is exact, as via float64)
         else:
             a0, a1 = _action_pair(action)
@@ -427,8 +447,10 @@ class CorridorTrackingEnv(gym.Env):
         dX = (x - ref[0], y - ref[1], th - ref[2], v - ref[3], w - ref[4])
         dtau = (t0 - tau_ref[5], t1 - tau_ref[6])
         S = abs(errors[0]) - self._d_safe
-        stage = saturate(quadratic(dX, self._Q) + quadratic(dtau, self._R)
-                         + (self._penalty(S) if S > 0.0 else 0.0))   # <= COST_CAP, never inf
+        stage = (quadratic(dX, self._Q) + quadratic(dtau, self._R)
+                 + (self._penalty(S) if S > 0.0 else 0.0))
+        if stage > COST_CAP:          # each term is capped; so is their sum: never inf
+            stage = COST_CAP
         info = self._info(errors, stage_cost=stage)
         terminated = bool(self.terminate_on_collision and info["collision"])
         truncated = self._k >= self.n_samples - 1
