@@ -418,11 +418,11 @@ class CorridorTrackingEnv(gym.Env):
         return self._obs(info), info
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
-        # Plain-float arithmetic where numpy would only add call overhead on 2- and 5-vectors
-        # (the same operations as np.clip / array subtraction, so the same values).
         if self._needs_reset:
             raise ResetNeeded("call reset() before step(): the env has no episode (never reset, or "
                               "its last reset failed)")
+        # Plain-float arithmetic where numpy would only add call overhead on 2- and 5-vectors
+        # (the same operations as np.clip / array subtraction, so the same values).
         if (type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind == "f"
                 and action.itemsize <= 8):
             a0, a1 = action.tolist()      # fast path (float32 -> float is exact, as via float64)
