@@ -115,8 +115,9 @@ def test_versions_have_one_source():
 
 def test_installed_wheel_finds_its_models_from_another_directory(wheel, tmp_path):
     """Unpacked wheel (what ``pip install`` puts in site-packages) first on the path, run from an
-    unrelated directory: the packages and ``models_dir()`` resolve inside the install, and a shipped
-    model directory is readable the way ``RLPolicy.load`` reads it (JSON files, a valid zip)."""
+    unrelated directory: the packages and ``models_dir()`` resolve inside the install, the shipped
+    model files are readable through ``importlib.resources``, and ``RLPolicy.load`` loads the
+    shipped PPO model from there and acts on an env observation."""
     site = tmp_path / "site"
     with zipfile.ZipFile(wheel) as z:
         z.extractall(site)
@@ -125,12 +126,17 @@ def test_installed_wheel_finds_its_models_from_another_directory(wheel, tmp_path
     script = textwrap.dedent("""
         import json, sys, zipfile
         from importlib import resources
+        import numpy as np
         import corridor_nmpc, corridor_env, controllers
         d = corridor_nmpc.models_dir()
         ppo = resources.files("corridor_nmpc.models") / "ppo"
         with zipfile.ZipFile(ppo / "model.zip") as z:
             members = z.namelist()
+        policy = controllers.RLPolicy.load(d / "ppo")
+        obs, _ = policy.make_env().reset(seed=0)
+        action, _ = policy.predict(obs)
         print(json.dumps({
+            "action": np.asarray(action, dtype=float).tolist(),
             "files": [m.__file__ for m in (corridor_nmpc, corridor_env, controllers)],
             "models_dir": str(d),
             "algo": json.loads((d / "ppo" / "algo.json").read_text())["algo"],
@@ -140,6 +146,7 @@ def test_installed_wheel_finds_its_models_from_another_directory(wheel, tmp_path
     """)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env["PYTHONPATH"] = str(site)
+    env["OMP_NUM_THREADS"] = "1"
     proc = subprocess.run([sys.executable, "-c", script], cwd=elsewhere, env=env,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -150,3 +157,4 @@ def test_installed_wheel_finds_its_models_from_another_directory(wheel, tmp_path
     assert out["algo"] == "ppo"
     assert out["env_kwargs"] == json.loads((ROOT / "models" / "ppo" / "env_kwargs.json").read_text())
     assert "policy.pth" in out["zip"] and "data" in out["zip"]
+    assert len(out["action"]) == 2 and all(-1.0 <= a <= 1.0 for a in out["action"])
