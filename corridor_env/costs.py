@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from corridor_env.params import is_real
+from corridor_env.params import check_choice, is_real
 
 VARIANTS: tuple[str, ...] = ("standard", "hard", "soft_fixed", "soft_no_adaptive", "improved")
 SOFT_VARIANTS: tuple[str, ...] = ("soft_fixed", "soft_no_adaptive", "improved")
@@ -168,9 +168,7 @@ PARAMETER_SETS: Mapping[str, ParameterSet] = MappingProxyType(
 
 def get_parameter_set(name: str) -> ParameterSet:
     """Look up a parameter set by name (``"simulation"`` or ``"hardware"``)."""
-    if name not in PARAMETER_SETS:
-        raise ValueError(f"parameter_set must be one of {sorted(PARAMETER_SETS)}, got {name!r}")
-    return PARAMETER_SETS[name]
+    return PARAMETER_SETS[check_choice("parameter_set", name, tuple(sorted(PARAMETER_SETS)))]
 
 
 def quadratic(err: Sequence[Any], weights: Sequence[float]) -> Any:

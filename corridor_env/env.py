@@ -511,6 +511,8 @@ class CorridorTrackingEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode to gym.make")
             return None
+        if self._needs_reset:
+            raise ResetNeeded("call reset() before render(): the env has no episode to draw")
         if self._renderer is None:
             from corridor_env.render import CorridorRenderer
 

@@ -20,7 +20,14 @@ from typing import Any
 import numpy as np
 
 from corridor_env.dynamics import inverse_dynamics
-from corridor_env.params import ParameterTypeError, RobotParams, check_integer, check_real, is_real
+from corridor_env.params import (
+    ParameterTypeError,
+    RobotParams,
+    check_choice,
+    check_integer,
+    check_real,
+    is_real,
+)
 
 #: Accepted path parameters (inclusive): any aisle a wheeled robot drives, bounded so that the
 #: reference, the preview in the observation (float32) and the reward stay finite.
@@ -214,9 +221,7 @@ PATH_TYPES: dict[str, type[ReferencePath]] = {
 
 def make_path(kind: str, **params: object) -> ReferencePath:
     """Build a registered path type by name (``"line"``, ``"circle"``, ``"waypoints"``, ...)."""
-    if kind not in PATH_TYPES:
-        raise ValueError(f"path kind must be one of {sorted(PATH_TYPES)}, got {kind!r}")
-    cls = PATH_TYPES[kind]
+    cls = PATH_TYPES[check_choice("path kind", kind, tuple(sorted(PATH_TYPES)))]
     names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     unknown = set(params) - names
     if unknown:

@@ -13,7 +13,7 @@ from types import MappingProxyType
 from typing import Any
 
 from corridor_env.costs import VARIANTS
-from corridor_env.params import MAX_N_SAMPLES, check_choice, check_integer
+from corridor_env.params import MAX_N_SAMPLES, ParameterTypeError, check_choice, check_integer
 from corridor_env.paths import ReferencePath, make_path
 
 
@@ -130,6 +130,8 @@ def episodes_of(name: str) -> tuple[str, dict[str, Any], list[dict[str, float] |
     A plain scenario is one episode with no options; a multi-IC study is its base scenario run once
     per :data:`MULTI_IC_PAIRS` entry.
     """
+    if not isinstance(name, str):
+        raise ParameterTypeError(f"scenario must be a scenario or multi-IC study name, got {name!r}")
     if name in SCENARIOS:
         return name, {}, [None]
     if name in MULTI_IC_STUDIES:

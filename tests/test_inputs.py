@@ -12,11 +12,12 @@ from gymnasium.error import ResetNeeded
 
 import corridor_env  # noqa: F401  (registers the env)
 from controllers import KanayamaPolicy
-from corridor_env.costs import COST_CAP, SIMULATION, SlackPenalty, quadratic
+from corridor_env.costs import COST_CAP, SIMULATION, SlackPenalty, get_parameter_set, quadratic
 from corridor_env.env import CorridorTrackingEnv
 from corridor_env.params import ROBOT_PARAM_RANGES, ParameterTypeError, RobotParams
-from corridor_env.paths import CirclePath, CurvaturePath, LinePath, ReferencePath, WaypointPath
+from corridor_env.paths import CirclePath, CurvaturePath, LinePath, ReferencePath, WaypointPath, make_path
 from corridor_env.plant import MAX_INPUT_DELAY, MAX_SUBSTEPS, PlantEffects
+from corridor_env.scenarios import episodes_of, get_scenario
 
 
 def make(**kw):
@@ -109,6 +110,15 @@ def test_render_mode_of_the_wrong_type():
     """(gym.make itself fails on a non-string render_mode before the env is built.)"""
     with pytest.raises(TypeError, match="render_mode"):
         CorridorTrackingEnv(render_mode=1)
+
+
+@pytest.mark.parametrize("call,name", [
+    (lambda: get_parameter_set(["simulation"]), "parameter_set"), (lambda: make_path(["line"]), "path kind"),
+    (lambda: episodes_of(None), "scenario"), (lambda: get_scenario(3), "scenario"),
+])
+def test_lookups_by_name_reject_non_strings(call, name):
+    with pytest.raises(TypeError, match=name):
+        call()
 
 
 def test_type_errors_are_value_errors_too():
@@ -223,6 +233,12 @@ def test_step_before_reset_raises_on_the_raw_env():
 def test_step_before_reset_raises_through_gym_make():
     with pytest.raises(ResetNeeded):
         make().step(np.zeros(2, np.float32))
+
+
+def test_render_before_reset_raises_on_the_raw_env():
+    env = CorridorTrackingEnv("recovery_line", render_mode="rgb_array")
+    with pytest.raises(ResetNeeded, match="reset"):
+        env.render()
 
 
 def test_step_after_a_failed_first_reset_still_needs_a_reset():
