@@ -106,6 +106,14 @@ def test_wheel_metadata(wheel):
     assert 'extra == "video"' in requires["moviepy"]
 
 
+def test_wheel_declares_the_console_command(wheel):
+    with zipfile.ZipFile(wheel) as z:
+        name = next(n for n in z.namelist() if n.endswith(".dist-info/entry_points.txt"))
+        text = z.read(name).decode()
+    assert "[console_scripts]" in text and "corridor-nmpc = corridor_nmpc.cli:main" in text
+    assert "corridor_nmpc/cli.py" in _names(wheel)
+
+
 def test_versions_have_one_source():
     import controllers
     import corridor_env
