@@ -222,9 +222,9 @@ def check_effects(effects: PlantEffects, params: RobotParams) -> None:
     of every range:
 
     * the loaded mass and inertia stay within :data:`~corridor_env.params.ROBOT_PARAM_RANGES`;
-    * the viscous friction keeps the explicit integration stable. Per wheel it adds the linear
-      decay rates ``2 b / m`` (v) and ``2 b L² / I`` (omega); Euler and RK4 with sub-step
-      ``h = dt / substeps`` stay bounded for ``h * rate <= 2``, i.e.
+    * the viscous friction keeps the explicit integration stable. On both wheels together it adds
+      the linear decay rates ``2 b / m`` (v) and ``2 b L² / I`` (omega); Euler and RK4 with
+      sub-step ``h = dt / substeps`` stay bounded for ``h * rate <= 2``, i.e.
       ``b <= min(m, I / L²) / h`` (4000 N·s/m for the paper's robot at 0.05 s). Beyond it the
       simulated robot would oscillate with growing amplitude to inf; more ``substeps`` raise the
       bound. (Rolling resistance is bounded, c_rr g, and cannot diverge.)
