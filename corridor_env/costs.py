@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from corridor_env.params import is_real
+from corridor_env.params import check_choice, is_real
 
 VARIANTS: tuple[str, ...] = ("standard", "hard", "soft_fixed", "soft_no_adaptive", "improved")
 SOFT_VARIANTS: tuple[str, ...] = ("soft_fixed", "soft_no_adaptive", "improved")
@@ -24,6 +24,25 @@ EXTRA_VARIANTS: tuple[str, ...] = ("footprint",)
 #: Every NMPC variant of the project, the paper's five first: the one list the controllers, the
 #: registry, the evaluation and the sweeps use.
 NMPC_VARIANTS: tuple[str, ...] = VARIANTS + EXTRA_VARIANTS
+
+
+#: Saturation of every numeric cost term (stage cost, slack penalty): far above any cost a robot
+#: on a bounded episode reaches (the improved penalty reaches it only at a slack of ~3e7 m), low
+#: enough that ``reward_scale * COST_CAP`` (reward_scale <= 1e6) is finite even in float32.
+COST_CAP: float = 1e30
+#: Numeric slacks are clipped at this value (m) before they are squared and cubed, so that no
+#: term raises OverflowError; with the paper's weights the penalty is past COST_CAP well before.
+_S_CAP = 1e15
+
+
+def saturate(value: Any) -> Any:
+    """A numeric cost clipped to :data:`COST_CAP` (inf becomes the cap; NaN stays NaN; CasADi
+    expressions pass unchanged)."""
+    if type(value) is float or is_real(value):
+        return COST_CAP if value > COST_CAP else value
+    if isinstance(value, np.ndarray):
+        return np.minimum(value, COST_CAP)
+    return value
 
 
 def _vector(name: str, values: Sequence[float], n: int) -> tuple[float, ...]:
@@ -53,7 +72,29 @@ class SlackPenalty:
                 raise ValueError(f"{name} must be finite and non-negative, got {value!r}")
 
     def __call__(self, S: Any) -> Any:
-        """Penalty of slack ``S >= 0`` (float, array or CasADi symbol)."""
+        """Penalty of slack ``S >= 0`` (float, array or CasADi symbol).
+
+        Numbers and arrays are evaluated overflow-safe: never an ``OverflowError`` (``S**3`` of a
+        Python float raises one beyond ~1e102), never inf for a finite ``S``: ``S`` is clipped at
+        1e15 m and the value saturates at :data:`COST_CAP` (below both, the plain polynomial to the
+        bit). A negative numeric ``S`` raises ValueError; NaN gives NaN. CasADi symbols get the
+        plain polynomial.
+        """
+        if is_real(S):
+            s = float(S)
+            if s < 0.0:
+                raise ValueError(f"S must be non-negative, got {S!r}")
+            if s > _S_CAP:               # s**3 of a float past ~1e102 raises OverflowError
+                s = _S_CAP
+            value = self.lambda_lin * s + self.rho_base * s**2 + self.rho_base * self.gamma * s**3
+            return COST_CAP if value > COST_CAP else value
+        if isinstance(S, np.ndarray):
+            s = np.asarray(S, dtype=np.float64)
+            if np.any(s < 0.0):
+                raise ValueError(f"S must be non-negative, got {S!r}")
+            s = np.minimum(s, _S_CAP)
+            return np.minimum(self.lambda_lin * s + self.rho_base * s**2 + self.rho_base * self.gamma * s**3,
+                              COST_CAP)
         return self.lambda_lin * S + self.rho_base * S**2 + self.rho_base * self.gamma * S**3
 
 
@@ -82,6 +123,10 @@ class ParameterSet:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "penalties", MappingProxyType(dict(self.penalties)))
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle and deep-copy through the constructor (a ``mappingproxy`` does not pickle)."""
+        return (type(self), (self.name, self.weights, dict(self.penalties), self.notes))
 
     def penalty(self, variant: str) -> SlackPenalty | None:
         """The slack penalty of a variant (None for the ``standard`` and ``hard`` variants)."""
@@ -123,18 +168,19 @@ PARAMETER_SETS: Mapping[str, ParameterSet] = MappingProxyType(
 
 def get_parameter_set(name: str) -> ParameterSet:
     """Look up a parameter set by name (``"simulation"`` or ``"hardware"``)."""
-    if name not in PARAMETER_SETS:
-        raise ValueError(f"parameter_set must be one of {sorted(PARAMETER_SETS)}, got {name!r}")
-    return PARAMETER_SETS[name]
+    return PARAMETER_SETS[check_choice("parameter_set", name, tuple(sorted(PARAMETER_SETS)))]
 
 
 def quadratic(err: Sequence[Any], weights: Sequence[float]) -> Any:
-    """``sum_j w_j * err_j^2`` for a diagonal weight (floats, arrays or CasADi symbols)."""
+    """``sum_j w_j * err_j^2`` for a diagonal weight (floats, arrays or CasADi symbols).
+
+    Numeric results saturate at :data:`COST_CAP` (finite inputs never give inf: a float product
+    that overflows is inf, never an exception, and inf is clipped)."""
     total = 0.0
     for e, w in zip(err, weights, strict=True):
         if w != 0.0:
             total = total + w * e * e
-    return total
+    return saturate(total)
 
 
 def slack(e_lat: Any, d_safe: float) -> Any:

@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from types import MappingProxyType
 from typing import Any
 
 from corridor_env.costs import VARIANTS
+from corridor_env.params import MAX_N_SAMPLES, ParameterTypeError, check_choice, check_integer
 from corridor_env.paths import ReferencePath, make_path
 
 
@@ -34,8 +35,12 @@ class Scenario:
     def __post_init__(self) -> None:
         object.__setattr__(self, "path_params", MappingProxyType(dict(self.path_params)))
         object.__setattr__(self, "robot_overrides", MappingProxyType(dict(self.robot_overrides)))
-        if self.n_samples < 2:
-            raise ValueError(f"n_samples must be at least 2, got {self.n_samples}")
+        check_integer("n_samples", self.n_samples, 2, MAX_N_SAMPLES)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle and deep-copy through the constructor (a ``mappingproxy`` does not pickle)."""
+        return (type(self), tuple(dict(v) if isinstance(v, Mapping) else v
+                                  for v in (getattr(self, f.name) for f in fields(self))))
 
     def make_path(self, **overrides: Any) -> ReferencePath:
         """The scenario's reference path, with optional parameter overrides."""
@@ -68,7 +73,7 @@ SCENARIOS: Mapping[str, Scenario] = MappingProxyType({
 })
 
 # ---------------------------------------------------------------------------- curving aisles
-# Beyond the paper: aisles whose corridor follows a curving path (CurvaturePath,
+# Beyond the paper (docs/formulation.md §8): aisles whose corridor follows a curving path (CurvaturePath,
 # clothoid transitions so omega_ref is continuous). Start inside the corridor (0.04 m, as the
 # nominal scenarios), simulation parameter set, ±50 N·m. Episode: the whole path, plus 1 s.
 
@@ -116,9 +121,7 @@ MULTI_IC_STUDIES: Mapping[str, tuple[str, Mapping[str, Any]]] = MappingProxyType
 
 def get_scenario(name: str) -> Scenario:
     """Look up a scenario by name."""
-    if name not in SCENARIOS:
-        raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}, got {name!r}")
-    return SCENARIOS[name]
+    return SCENARIOS[check_choice("scenario", name, tuple(sorted(SCENARIOS)))]
 
 
 def episodes_of(name: str) -> tuple[str, dict[str, Any], list[dict[str, float] | None]]:
@@ -127,6 +130,8 @@ def episodes_of(name: str) -> tuple[str, dict[str, Any], list[dict[str, float] |
     A plain scenario is one episode with no options; a multi-IC study is its base scenario run once
     per :data:`MULTI_IC_PAIRS` entry.
     """
+    if not isinstance(name, str):
+        raise ParameterTypeError(f"scenario must be a scenario or multi-IC study name, got {name!r}")
     if name in SCENARIOS:
         return name, {}, [None]
     if name in MULTI_IC_STUDIES:
