@@ -41,7 +41,7 @@ def finish(actions: np.ndarray, infos: list[PolicyInfo], single: bool
 
 #: Keys of every controller's ``last_info`` (:class:`PolicyInfo`), in this order.
 POLICY_INFO_KEYS = ("status", "success", "solve_time_s", "iterations", "fallback", "fallback_source",
-                    "slack_max")
+                    "slack_max", "deadline_missed")
 
 
 class PolicyInfo(TypedDict):
@@ -61,6 +61,10 @@ class PolicyInfo(TypedDict):
         slack_max: largest predicted corridor slack ``max(0, |e_lat,i| - d_safe)`` of the applied
             plan, m, for the plans of soft-constrained NMPC problems; None where not applicable
             (no slack variables: RL, Kanayama, standard and hard NMPC; no plan applied).
+        deadline_missed: the step overran its real-time budget (NMPC ``deadline_s``): a solver
+            stopped on its time limit or a retry/fallback solve was skipped for lack of time (the
+            shifted previous plan was applied), or the step took longer than the budget; always
+            False for controllers without a budget.
     """
 
     status: str
@@ -70,10 +74,12 @@ class PolicyInfo(TypedDict):
     fallback: bool
     fallback_source: str | None
     slack_max: float | None
+    deadline_missed: bool
 
 
 def policy_info(status: str, success: bool, solve_time_s: float, iterations: int = 0,
-                fallback_source: str | None = None, slack_max: float | None = None) -> PolicyInfo:
+                fallback_source: str | None = None, slack_max: float | None = None,
+                deadline_missed: bool = False) -> PolicyInfo:
     """A :class:`PolicyInfo`; ``fallback`` is ``fallback_source is not None``."""
     return {
         "status": str(status),
@@ -83,4 +89,5 @@ def policy_info(status: str, success: bool, solve_time_s: float, iterations: int
         "fallback": fallback_source is not None,
         "fallback_source": fallback_source,
         "slack_max": None if slack_max is None else float(slack_max),
+        "deadline_missed": bool(deadline_missed),
     }

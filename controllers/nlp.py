@@ -12,7 +12,16 @@ fallback chain, SB3 API) is :class:`controllers.nmpc.NMPCPolicy`.
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import logging
+import math
+import os
+import platform
+import shutil
+from collections.abc import Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -20,9 +29,9 @@ import numpy as np
 
 from controllers.nmpc_settings import NMPCSettings
 from corridor_env.costs import quadratic
-from corridor_env.dynamics import ACTION_DIM, STATE_DIM, euler_step, step
+from corridor_env.dynamics import ACTION_DIM, STATE_DIM, euler_step, inverse_dynamics, step
 from corridor_env.footprint import aisle_offset, body_points
-from corridor_env.geometry import chord_heading, lateral_error
+from corridor_env.geometry import chord_heading, lateral_error, tracking_errors_scalar
 from corridor_env.observation import ROW_SIZE
 
 ROW = ROW_SIZE  # one reference sample in P and in the observation: state, then torque
@@ -30,6 +39,56 @@ if ROW != STATE_DIM + ACTION_DIM:  # P's reference rows are the observation's pr
     raise RuntimeError(f"PREVIEW_COLUMNS ({ROW}) must be the state and the input "
                        f"({STATE_DIM} + {ACTION_DIM})")
 FOOTPRINT_SMOOTHING = 1e-3  # m, smooth corner maximum of the ``footprint`` variant
+#: A torque within this fraction of its limit counts as at the bound for the Hessian
+#: convexification (IPOPT's interior solutions end about 1e-7 of the range inside).
+BOUND_TOL = 1e-6
+#: Natural frequency (rad/s) and velocity lag (s) of the tracking law of the cold-start guess
+#: (:meth:`NLPProblem.initial_guess`); only the starting point of the first solve depends on them.
+GUESS_BANDWIDTH = 2.0
+GUESS_LAG = 0.5
+#: kappa (1/m) of the augmented-Lagrangian term ``kappa |lambda_i| a_i a_i^T`` on the corridor
+#: rows of the convexified Hessian (:meth:`NLPProblem._convexified_hessian`).
+HESSIAN_AUGMENTATION = 30.0
+#: Factor on IPOPT's scaled stationarity tolerance for stalled sqpmethod solves
+#: (:meth:`NLPProblem.converged`).
+STALL_FACTOR = 10.0
+#: Environment variable naming the cache directory of the compiled NLP functions.
+CACHE_ENV = "CORRIDOR_NMPC_CACHE"
+#: Optimisation flags of the compiled NLP functions.
+JIT_FLAGS = ("-O1",)
+#: Bump when the cached files' layout changes.
+_CACHE_FORMAT = 1
+
+logger = logging.getLogger(__name__)
+
+
+def _jit_dir() -> str:
+    """Directory of the JIT compiler's temporary files (CasADi removes them when the functions
+    are unloaded; without this it writes them into the working directory)."""
+    path = cache_dir() / "build"
+    path.mkdir(parents=True, exist_ok=True)
+    return str(path) + os.sep
+
+
+@contextlib.contextmanager
+def _working_directory(path: str) -> Iterator[None]:
+    """Run a block in another working directory (``contextlib.chdir`` from Python 3.11)."""
+    old = os.getcwd()
+    os.chdir(path)
+    try:
+        yield
+    finally:
+        os.chdir(old)
+
+
+def cache_dir() -> Path:
+    """Directory of the compiled NLP functions: ``$CORRIDOR_NMPC_CACHE``, else
+    ``~/.cache/corridor-nmpc`` (``$XDG_CACHE_HOME/corridor-nmpc`` when set)."""
+    env = os.environ.get(CACHE_ENV)
+    if env:
+        return Path(env).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "corridor-nmpc"
 
 
 def _shift_index(blocks: list[tuple[int, int, int]], n: int) -> np.ndarray:
@@ -59,9 +118,10 @@ class NLPProblem:
     Layout of ``P``, ``w`` and ``g`` in the module doc. Attributes used by the policy: ``n_p``,
     ``n_w``, ``n_g``, the bounds ``lbw``/``ubw``/``lbg``/``ubg``, ``shift_w``/``shift_g`` (index
     arrays that shift a solution one step along the time axis, last step repeated),
-    ``state_offset`` (index of X_1 in ``w``, multiple shooting only), and the CasADi functions
-    ``solver``, ``step`` (one solve and max |e_lat,i| of its solution in one call), ``lateral``,
-    ``cost``, ``constraints`` and ``fixed_lateral``.
+    ``state_offset`` (index of X_1 in ``w``, multiple shooting only), the CasADi functions
+    ``step`` (one solve and max |e_lat,i| of its solution in one call), ``solver`` (its
+    ``nlpsol``; None when ``step`` came from the compiled cache), ``lateral``, ``cost``,
+    ``constraints``, ``kkt`` and ``fixed_lateral``, and ``compiled`` / ``cache_file``.
 
     ``fixed_rows=True`` (tests only) keeps the hard variant's rows i = 0 and 1, which the
     measured state fixes, in the NLP (by default they are the policy's pre-check,
@@ -216,7 +276,7 @@ class NLPProblem:
     # ------------------------------------------------------------------ functions
     def _build(self, J: Any, cor: _Corridor) -> None:
         """Bounds, shift indices, the solver and the one-call step function."""
-        s, N, P = self.settings, self.N, self._P
+        N, P = self.N, self._P
         g_dyn = self._g_dyn
         n_dyn = len(g_dyn)
         g = ca.vertcat(*g_dyn, *cor.g)
@@ -233,41 +293,225 @@ class NLPProblem:
             rows, steps = cor.block
             g_blocks.append((n_dyn, steps, rows))
         self.shift_g = _shift_index(g_blocks, self.n_g)
-        self.solver = ca.nlpsol(f"nmpc_{s.variant}", s.solver.plugin,
-                                {"x": w, "p": P, "f": J, "g": g}, s.solver.casadi_options(s.shooting))
         self.lateral = ca.Function("e_lat", [w, P], [ca.vertcat(*self._e_lat)])
         self.cost = ca.Function("J", [w, P], [J])
         self.constraints = ca.Function("g", [w, P], [g])
+        self._kkt_function(J, g, w)
+        self._solver_functions(J, g, w)
+
+    def _convexified_hessian(self, J: Any, g: Any, w: Any, jit: dict[str, Any]) -> ca.Function:
+        """``hess_lag`` for sqpmethod: the exact Hessian of the Lagrangian made usable by a
+        convex QP solver without moving the SQP fixed point.
+
+        Measured cause of the SQP failures in the transients: the exact Hessian is indefinite
+        there (smallest eigenvalue -0.087 at the IPOPT optimum of step 1 of recovery_line,
+        against +0.02 = 2R from the input weight), daqp rejects the QP (its Cholesky factor does
+        not exist) and sqpmethod stops with ``Search_Direction_Becomes_Too_Small`` at the warm
+        start. The negative curvature lies along torques that sit at their bounds (+-50 N m in
+        the recovery transients): the Hessian restricted to the free variables is positive
+        definite (smallest eigenvalue 0.02). So the rows and columns of the torques at a bound
+        (within :data:`BOUND_TOL` of the limit) are replaced by a diagonal entry (the row's
+        absolute sum): the QP step keeps such a torque on its bound, where those entries
+        multiply a zero step, so the QP solution on its active face, the solution of the NLP and
+        the local convergence are unchanged.
+
+        The remaining negative curvature lies along free inputs that move an active corridor
+        row (the slack's curvature only appears in the reduced Hessian; seen when the robot stays
+        outside the corridor over the whole horizon). On the corridor rows an augmented-
+        Lagrangian term ``kappa * |lambda_i| * a_i a_i^T`` (a_i the row's gradient, kappa =
+        :data:`HESSIAN_AUGMENTATION`) is added: constant along the QP's face where the row is
+        active, zero for inactive rows (lambda_i = 0). Measured on 10.8k random-start steps
+        (improved): IPOPT retries 4.2 % with kappa = 0, 1.1 % with 10, 0.46 % with 30, 0.57 %
+        with 100, 1.0 % with 1000 (a large kappa ill-conditions the QP and leaves a residual
+        floor above the tolerance).
+        """
+        s, p = self.settings, self.settings.params
+        lam_f = ca.SX.sym("lam_f")
+        lam_g = ca.SX.sym("lam_g", self.n_g)
+        H = ca.hessian(lam_f * J + ca.dot(lam_g, g), w)[0]
+        n_dyn = len(self._g_dyn)
+        if HESSIAN_AUGMENTATION > 0 and self.n_g > n_dyn:
+            A = ca.jacobian(g[n_dyn:], w)
+            H = H + HESSIAN_AUGMENTATION * ca.mtimes([A.T, ca.diag(ca.fabs(lam_g[n_dyn:])), A])
+        n_tau = ACTION_DIM * s.horizon
+        limit = p.torque_limit * (1.0 - BOUND_TOL)
+        free = ca.vertcat(*[ca.if_else(ca.fabs(w[k]) >= limit, 0.0, 1.0) for k in range(n_tau)],
+                          ca.DM.ones(self.n_w - n_tau))
+        H = H * ca.mtimes(free, free.T) + ca.diag((1.0 - free) * ca.sum2(ca.fabs(H)))
+        return ca.Function("nlp_hess_l", [w, self._P, lam_f, lam_g], [H],
+                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"], jit)
+
+    def _kkt_function(self, J: Any, g: Any, w: Any) -> None:
+        """``kkt(w, P, lam_w, lam_g) -> [|grad L|_inf, |grad J|_inf, max bound violation]``."""
+        lam_w = ca.SX.sym("lam_w", self.n_w)
+        lam_g = ca.SX.sym("lam_g", self.n_g)
+        grad_l = ca.gradient(J + ca.dot(lam_g, g), w) + lam_w
+        viol = ca.vertcat(g - self.ubg, self.lbg - g, w - self.ubw, self.lbw - w, 0)
+        self.kkt = ca.Function("kkt", [w, self._P, lam_w, lam_g],
+                               [ca.vertcat(ca.norm_inf(grad_l), ca.norm_inf(ca.gradient(J, w)),
+                                           ca.mmax(viol))])
+
+    def converged(self, w: np.ndarray, P: np.ndarray, lam_w: np.ndarray, lam_g: np.ndarray) -> bool:
+        """KKT test with IPOPT's scaling, for sqpmethod solves that stopped on a too small step.
+
+        sqpmethod's ``tol_du`` is absolute; with the cubic slack penalty the gradients reach
+        1e5 in the transients and the QP's round-off alone leaves a stationarity residual of
+        1e-6-1e-5 at the optimum. IPOPT (the paper's solver, ``tol`` 1e-6) tests the same
+        residual after scaling the objective by ``min(1, 100 / |grad f|_inf)`` and the dual
+        residual by ``s_d = max(100, mean |multiplier|) / 100``. This test: bound/row violation
+        ``<= tol`` and ``|grad L|_inf <= STALL_FACTOR * tol * s_d * max(1, |grad f|_inf / 100)``;
+        :data:`STALL_FACTOR` = 10 admits the round-off floor of the stalled QP (measured up to
+        5e-6 where IPOPT's threshold is 2e-6; it moves the torques by about du / 2R = 1e-4 N m),
+        while failed solves far from the optimum have residuals of 1e-1 and more.
+        """
+        du, grad_f, viol = self.kkt(w, P, lam_w, lam_g).full().ravel()
+        tol = self.settings.solver.tol
+        s_d = max(100.0, (np.abs(lam_w).sum() + np.abs(lam_g).sum()) / (self.n_w + self.n_g)) / 100.0
+        return bool(viol <= tol and du <= STALL_FACTOR * tol * s_d * max(1.0, grad_f / 100.0))
+
+    def _jit_options(self) -> dict[str, Any]:
+        """CasADi JIT options (shell compiler, binaries embedded in saved functions)."""
+        cc = self.settings.solver.c_compiler
+        build = _jit_dir()
+        return {"jit": True, "compiler": "shell", "jit_serialize": "embed",
+                "jit_options": {"compiler": cc, "linker": cc, "flags": list(JIT_FLAGS),
+                                "verbose": False, "directory": build}}
+
+    def _solver_functions(self, J: Any, g: Any, w: Any) -> None:
+        """``solver`` and ``step``: compiled and cached on disk (``compiled``), else plain.
+
+        The cache key hashes everything the compiled function depends on: the NLP's expression
+        graph and bounds, the solver options, the CasADi version, the machine and the compiler.
+        Without a working C compiler the uncompiled functions are used (logged as a warning).
+        """
+        s = self.settings
+        self.compiled = False
+        self.cache_file: Path | None = None
+        nlp = {"x": w, "p": self._P, "f": J, "g": g}
+        if s.solver.compiled:
+            cc = s.solver.c_compiler
+            if shutil.which(cc) is None:
+                logger.warning("NMPC: C compiler %r not found, using uncompiled NLP functions", cc)
+            else:
+                try:
+                    self._compiled_step(nlp)
+                    return
+                except Exception as exc:  # noqa: BLE001 - any compiler/loader failure
+                    logger.warning("NMPC: compiling the NLP functions failed (%s); using "
+                                   "uncompiled ones", str(exc).splitlines()[0] if str(exc) else exc)
+        self.solver, self.step = self._make_step(nlp, {})
+
+    def _make_step(self, nlp: dict[str, Any], jit: dict[str, Any]
+                   ) -> tuple[ca.Function, ca.Function]:
+        """The ``nlpsol`` and the one-call step function (solve, then max |e_lat,i|)."""
+        s = self.settings
+        opts = s.solver.casadi_options(s.shooting)
+        opts.update(jit)
+        if s.solver.plugin == "sqpmethod" and s.solver.convexify:
+            opts["hess_lag"] = self._convexified_hessian(nlp["f"], nlp["g"], nlp["x"], jit)
+        solver = ca.nlpsol(f"nmpc_{s.variant}", s.solver.plugin, nlp, opts)
         # One call per step: solve, then max |e_lat,i| of the solution, all outputs in one vector
         # (bounds are constants of the wrapper) -- keeps DM conversions out of the Python loop.
         x0 = ca.MX.sym("x0", self.n_w)
         Pm = ca.MX.sym("P", self.n_p)
         lam_x0 = ca.MX.sym("lam_x0", self.n_w)
         lam_g0 = ca.MX.sym("lam_g0", self.n_g)
-        sol = self.solver(x0=x0, p=Pm, lbx=self.lbw, ubx=self.ubw, lbg=self.lbg, ubg=self.ubg,
-                          lam_x0=lam_x0, lam_g0=lam_g0)
+        sol = solver(x0=x0, p=Pm, lbx=self.lbw, ubx=self.ubw, lbg=self.lbg, ubg=self.ubg,
+                     lam_x0=lam_x0, lam_g0=lam_g0)
         e_max = ca.mmax(ca.fabs(self.lateral(sol["x"], Pm)))
-        self.step = ca.Function("nmpc_step", [x0, Pm, lam_x0, lam_g0],
-                                [ca.vertcat(sol["x"], sol["lam_x"], sol["lam_g"], e_max)])
+        step = ca.Function("nmpc_step", [x0, Pm, lam_x0, lam_g0],
+                           [ca.vertcat(sol["x"], sol["lam_x"], sol["lam_g"], e_max)])
+        return solver, step
+
+    def _cache_key(self, nlp: dict[str, Any]) -> str:
+        """sha256 of the NLP graph, bounds, solver options, CasADi version, machine, compiler."""
+        s = self.settings
+        h = hashlib.sha256()
+        graph = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]])
+        hessian = repr(BOUND_TOL)
+        if s.solver.plugin == "sqpmethod" and s.solver.convexify:
+            hessian += f" {HESSIAN_AUGMENTATION!r}"
+        for part in (str(_CACHE_FORMAT), ca.__version__, platform.machine(), platform.system(),
+                     s.solver.c_compiler, " ".join(JIT_FLAGS), repr(s.solver), s.shooting,
+                     hessian, graph.serialize(), self.lateral.serialize()):
+            h.update(part.encode())
+            h.update(b"\0")
+        for arr in (self.lbw, self.ubw, self.lbg, self.ubg):
+            h.update(np.ascontiguousarray(arr).tobytes())
+        return h.hexdigest()[:24]
+
+    def _compiled_step(self, nlp: dict[str, Any]) -> None:
+        """Load the compiled step function from the cache, or compile and store it."""
+        s = self.settings
+        path = cache_dir() / f"nmpc_{s.variant}_{s.solver.name}_{self._cache_key(nlp)}.casadi"
+        self.cache_file = path
+        if path.is_file():
+            try:
+                self.step = ca.Function.load(str(path))
+                self.solver = None
+                self.compiled = True
+                return
+            except Exception as exc:  # noqa: BLE001 - a corrupt or foreign file: rebuild it
+                logger.warning("NMPC: cached %s unreadable (%s), compiling again", path, exc)
+        logger.info("NMPC: compiling the %s NLP functions (once per machine and settings)",
+                    s.variant)
+        jit = self._jit_options()
+        # nlpsol writes some of its generated C files into the working directory
+        with _working_directory(jit["jit_options"]["directory"]):
+            self.solver, self.step = self._make_step(nlp, jit)
+        self.compiled = True
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            self.step.save(str(tmp))
+            os.replace(tmp, path)
+        except OSError as exc:
+            logger.warning("NMPC: could not write the compiled NLP cache %s (%s)", path, exc)
 
     # ------------------------------------------------------------------ numeric helpers
     def initial_guess(self, P: np.ndarray) -> np.ndarray:
-        """Cold start: the clipped feed-forward torques, their state rollout, feasible slacks."""
+        """Cold start: the rollout of a tracking feedback on the model, feasible slacks.
+
+        The torques follow a kinematic tracking law (critically damped lateral error at
+        :data:`GUESS_BANDWIDTH`, the reference heading of each sample) through the inverse
+        dynamics [1.16], clipped to the torque bounds. Against the feed-forward torques alone,
+        whose rollout keeps the initial heading error and drifts out of the corridor (slacks of
+        decimetres, costs near 1e7 under the cubic penalty from the paper's random starts), this
+        keeps the first SQP solve in the basin of the optimum.
+        """
         N, p = self.N, self.settings.params
         rows = P[STATE_DIM:].reshape(N + 1, ROW)
-        tau = np.clip(rows[:N, STATE_DIM:], -p.torque_limit, p.torque_limit)
+        wn, lag = GUESS_BANDWIDTH, GUESS_LAG
+        tau = np.empty((N, ACTION_DIM))
+        X = P[:STATE_DIM].copy()
+        states = []
+        for i in range(N):
+            x_r, y_r, th_r, v_r, w_r = rows[i, :STATE_DIM]
+            e_lat, e_lon, e_psi = tracking_errors_scalar(X[0], X[1], X[2], x_r, y_r, th_r)
+            v_cmd = v_r * math.cos(e_psi) - wn * e_lon
+            w_cmd = w_r - wn * wn * e_lat / max(abs(v_r), 0.1) - 2.0 * wn * math.sin(e_psi)
+            tau[i] = inverse_dynamics((v_cmd - X[3]) / lag, (w_cmd - X[4]) / lag, p)
+            tau[i] = np.clip(tau[i], -p.torque_limit, p.torque_limit)
+            X = step(X, tau[i], p)
+            states.append(X)
         w = np.zeros(self.n_w)
         w[:ACTION_DIM * N] = tau.ravel()
         if self.state_offset is not None:
-            X = P[:STATE_DIM].copy()
-            for i in range(N):
-                X = step(X, tau[i], p)
-                o = self.state_offset + STATE_DIM * i
-                w[o:o + STATE_DIM] = X
+            o = self.state_offset
+            w[o:o + STATE_DIM * N] = np.concatenate(states)
         if self.settings.soft:
             # slacks that make the guess feasible: S_i = max(0, |e_lat,i| - d_safe)
             e = self.lateral(w, P).full().ravel()
             w[ACTION_DIM * N:ACTION_DIM * N + N] = np.maximum(np.abs(e) - p.d_safe, 0.0)
+        return w
+
+    def snap_to_bounds(self, w: np.ndarray) -> np.ndarray:
+        """``w`` clipped to the variable bounds, values within :data:`BOUND_TOL` (relative to
+        ``max(1, |bound|)``) of a bound moved onto it."""
+        w = np.clip(w, self.lbw, self.ubw)
+        for bound in (self.lbw, self.ubw):
+            near = np.isfinite(bound) & (np.abs(w - bound) <= BOUND_TOL * np.maximum(1.0, np.abs(bound)))
+            w = np.where(near, bound, w)
         return w
 
     def fixed_lateral_errors(self, P: np.ndarray) -> tuple[float, float]:

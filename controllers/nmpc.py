@@ -11,13 +11,21 @@ omega]`` and ``X_ref,i = [dx_i, dy_i, theta + dtheta_i, v_ref,i, omega_ref,i]``:
 translation invariant and 2*pi periodic in theta, so this is the problem of the global state
 (``NMPCPolicy.solve_global`` solves that one, for checks).
 
-Solvers (``controllers.solvers``): the default is CasADi ``sqpmethod`` (exact Hessian) with the
-bundled dense active-set QP solver ``daqp`` on the single-shooting NLP; ``solver="ipopt"`` is the
-paper's IPOPT (MUMPS, 500 iterations, tol 1e-6) on the same NLP. Measured side by side
-(``scripts/bench_solvers.py``): the default reaches IPOPT's closed loop within 2e-7 m of e_lat and
-is about 5-15x faster per step; ``sqpmethod`` + ``qrqp`` on the multiple-shooting NLP has similar
-medians but active-set runs of 0.1-1.5 s in some transients of the multi-IC starts, so it is not
-the default (``shooting="multiple"`` selects it).
+Solvers (``controllers.solvers``): the default is CasADi ``sqpmethod`` (exact Hessian,
+convexified on the torques at their bounds, see ``NLPProblem._convexified_hessian``) with the
+bundled dense active-set QP solver ``daqp`` on the single-shooting NLP, its functions compiled to
+C and cached on disk (``compiled``, uncompiled without a C compiler); ``solver="rti"`` is the
+real-time iteration (one full SQP step per sample from the shifted previous solution);
+``solver="ipopt"`` is the paper's IPOPT (MUMPS, 500 iterations, tol 1e-6) on the same NLP.
+``corridor-nmpc bench solvers`` measures them side by side (closed loops, campaigns).
+
+Real-time budget: ``deadline_s`` (default 0.4 T_s = 20 ms) of CPU time per step. SQP is bounded
+by its iteration limit (sqpmethod has no time limit); IPOPT runs under ``max_cpu_time = 0.75 *
+deadline_s`` and is only started while that much of the budget is left. ``last_info`` says
+``deadline_missed`` when a solver stopped on its time limit, a retry or fallback solve was skipped
+for lack of time, or the step took longer than the budget. A solution that arrives late is still
+applied (it exists); a solve that is cut short or skipped falls through the chain below to the
+shifted previous plan.
 
 Failure handling (never an exception, NaN or out-of-bounds action mid-episode), in this order:
 
@@ -27,14 +35,18 @@ Failure handling (never an exception, NaN or out-of-bounds action mid-episode), 
   (``NLPProblem.fixed_lateral``; input independence asserted at build): ``|e_lat,0| > d_safe`` gives status
   ``"infeasible_initial_state"`` (the paper's N/A), ``|e_lat,1| > d_safe`` gives
   ``"infeasible_first_prediction"``; ``success`` is False.
-* Cold starts (first step of an episode, or after the hard plan was void) are solved by IPOPT on
-  the same NLP: SQP is a local method and fails from poor guesses far outside the corridor
-  (status ``"ipopt (cold start): ..."``, not a fallback). Every warm-started step uses the default
-  solver; a default-solver failure is retried once on the same NLP with IPOPT from the same warm
-  start; if that succeeds the step counts as solved (``success`` True, ``fallback`` True,
-  ``fallback_source="ipopt"``).
+* Cold starts (first step of an episode, after the hard plan was void, or after a cold start
+  that ran out of time, whose last iterate is then kept as the next guess) are solved by IPOPT
+  on the same NLP from ``NLPProblem.initial_guess`` (status ``"ipopt (cold start): ..."``, not a
+  fallback): measured from the paper's starts, SQP fails on 4-11 % of cold starts (an indefinite
+  reduced Hessian far from the optimum), footprint more often. Every warm-started step uses the
+  default solver; a solve that stops on a too small step or the iteration limit counts as
+  solved when its KKT residual meets ``tol`` with IPOPT's scaling (``NLPProblem.converged``,
+  status ``"Solve_Succeeded (scaled KKT; ...)"``); a failure is retried once on the same NLP with
+  IPOPT from the same warm start if the budget allows; if that succeeds the step counts as solved
+  (``success`` True, ``fallback`` True, ``fallback_source="ipopt"``).
 * ``hard`` infeasible or failed: the soft problem with the parameter set's ``improved`` penalty
-  is solved instead (``fallback_source="soft"``, ``success`` False).
+  is solved instead (``fallback_source="soft"``, ``success`` False), if the budget is not spent.
 * Otherwise: the previous successful plan's input for this step (``"previous_plan"``), else the
   reference feed-forward torque tau_ref,0 (``"feedforward"``), clipped to the torque bounds. A
   non-finite observation gives zero torque (``"zero"``).
@@ -57,13 +69,20 @@ import numpy as np
 from controllers._api import PolicyInfo, as_batch, finish, policy_info
 from controllers.nlp import FOOTPRINT_SMOOTHING, ROW, NLPProblem
 from controllers.nmpc_settings import NMPCSettings, settings_from_env
-from controllers.solvers import SolverOptions
+from controllers.solvers import RETRY_SHARE, SolverOptions
 from corridor_env.dynamics import ACTION_DIM, STATE_DIM
 from corridor_env.observation import decode_global, obs_size
 
 __all__ = ["FOOTPRINT_SMOOTHING", "NLPProblem", "NMPCPolicy"]
 
 logger = logging.getLogger(__name__)
+
+#: sqpmethod statuses after which the KKT test with IPOPT's scaling decides (NLPProblem.converged)
+_SQP_STALLED = ("Search_Direction_Becomes_Too_Small", "Maximum_Iterations_Exceeded")
+#: statuses of a completed real-time iteration (one QP solved, its full step taken)
+_RTI_OK = ("Maximum_Iterations_Exceeded", "Solve_Succeeded")
+#: IPOPT's statuses when it ran out of its time budget
+_OUT_OF_TIME = ("Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded")
 
 
 @dataclass
@@ -75,6 +94,7 @@ class _Warm:
     lam_w: np.ndarray
     lam_g: np.ndarray
     ref1: np.ndarray
+    solved: bool = True  # False: the last iterate of a failed cold start (a guess, not a plan)
 
 
 @dataclass
@@ -87,6 +107,7 @@ class _Result:
     solve_time_s: float
     iterations: int
     slack_max: float | None = None
+    out_of_time: bool = False  # the solver stopped on its time limit, or a solve was skipped
 
 
 class NMPCPolicy:
@@ -104,8 +125,9 @@ class NMPCPolicy:
     ``success``, ``solve_time_s`` (wall time of the solver calls), ``iterations``, ``slack_max``
     (largest predicted ``max(0, |e_lat,i| - d_safe)`` of the applied plan of a soft problem, m;
     None for ``standard`` and ``hard`` plans and when no plan was applied), ``fallback`` and
-    ``fallback_source`` (None, ``ipopt``, ``soft``, ``previous_plan``, ``feedforward``, ``zero``);
-    the schema is :class:`controllers._api.PolicyInfo`.
+    ``fallback_source`` (None, ``ipopt``, ``soft``, ``previous_plan``, ``feedforward``, ``zero``)
+    and ``deadline_missed`` (the step overran ``deadline_s``, see the module doc); the schema is
+    :class:`controllers._api.PolicyInfo`.
     """
 
     def __init__(self, settings: NMPCSettings, obs_horizon: int | None = None) -> None:
@@ -121,6 +143,13 @@ class NMPCPolicy:
         self._solutions: dict[int, np.ndarray] = {}
         self._P = np.zeros(self.problem.n_p)
         self._limit = settings.params.torque_limit
+        self._budget = settings.solver.budget_s
+        self._t_start = 0.0  # thread CPU time at the start of the current step
+        # companion problems of the fallback chain, built now so that no step pays for them
+        if settings.solver.name != "ipopt":
+            kinds = ["ipopt"] + (["soft", "soft_ipopt"] if settings.variant == "hard" else [])
+            for kind in kinds:
+                self._extra_problem(kind)
         self.last_info: PolicyInfo | list[PolicyInfo] | dict[str, Any] = {}
 
     @classmethod
@@ -129,7 +158,8 @@ class NMPCPolicy:
         """Controller for ``env`` (its model parameters, horizon, paper parameter set).
 
         Overrides: ``horizon`` (<= the env's), ``Q``, ``R``, ``Q_T``, ``rho_base``, ``gamma``,
-        ``lambda_lin`` (soft variants), ``shooting``, ``max_iter``, ``tol``, ``qpsol``, ``jit``.
+        ``lambda_lin`` (soft variants), ``shooting``, ``max_iter``, ``tol``, ``qpsol``,
+        ``convexify``, ``compiled`` (alias ``jit``), ``compiler``, ``deadline_s``.
         """
         base = env.unwrapped
         if getattr(base, "obs_frame", None) != "global":
@@ -216,37 +246,55 @@ class NMPCPolicy:
         return self._solve_params(P, index)
 
     def _extra_problem(self, kind: str) -> NLPProblem:
-        """Companion NLPs, built on first use: ``ipopt`` (this NLP solved by IPOPT), ``soft`` (the
-        hard variant's soft fallback, ``improved`` penalty) and ``soft_ipopt``."""
+        """Companion NLPs (built with the policy): ``ipopt`` (this NLP solved by IPOPT: cold
+        starts and retries), ``soft`` (the hard variant's soft fallback, ``improved`` penalty)
+        and ``soft_ipopt``. They share the main solver's compilation settings; IPOPT runs under
+        ``max_cpu_time = RETRY_SHARE * deadline_s``."""
         if kind not in self._extra:
             s = self.settings
             if kind.startswith("soft"):
                 s = s.replace(variant="improved", penalty=s.fallback_penalty)
+            main = s.solver
             if kind.endswith("ipopt"):
-                s = s.replace(solver=SolverOptions(name="ipopt"))
+                budget = RETRY_SHARE * main.budget_s
+                s = s.replace(solver=SolverOptions(
+                    name="ipopt", compiled=main.compiled, compiler=main.compiler,
+                    deadline_s=budget if math.isfinite(budget) else None))
             self._extra[kind] = NLPProblem(s)
         return self._extra[kind]
+
+    def _time_left(self) -> float:
+        """CPU seconds of this step's budget ``deadline_s`` still left (``inf`` without one)."""
+        return self._budget - (time.thread_time() - self._t_start)
 
     def _solve_robust(self, prob: NLPProblem, twin: str, P: np.ndarray, mem: dict[str, _Warm],
                       key: str) -> tuple[_Result, tuple[np.ndarray, np.ndarray, np.ndarray],
                                          str | None]:
-        """Solve ``prob`` from its warm start. With the default (SQP, a local method) solver the
-        same NLP goes to IPOPT for a cold start (no previous solution) and as a second chance
-        after a failure; returns the result, the guess used and the fallback source."""
+        """Solve ``prob`` from its warm start; returns the result, the guess used and the
+        fallback source. With ``sqp``/``rti`` (local methods) a cold start (no solved previous
+        plan) is solved by IPOPT on the same NLP, and a failed warm-started solve is retried
+        once by IPOPT if at least ``RETRY_SHARE * deadline_s`` of the budget is left."""
         warm = mem.get(key)
         guess = self._guess(prob, P, warm)
-        if self.settings.solver.name == "ipopt":
+        name = self.settings.solver.name
+        if name == "ipopt":
             return self._solve(prob, P, guess), guess, None
-        if warm is None:
+        if warm is None or not warm.solved:
             res = self._solve(self._extra_problem(twin), P, guess)
             res.status = f"ipopt (cold start): {res.status}"
             return res, guess, None
         res = self._solve(prob, P, guess)
         if res.success:
             return res, guess, None
+        if self._time_left() < RETRY_SHARE * self._budget:
+            res.out_of_time = True
+            res.status = f"{res.status}; deadline: no time for the IPOPT retry"
+            logger.debug("NMPC %s: %s failed (%s), no time left for the IPOPT retry",
+                         prob.settings.variant, name, res.status)
+            return res, guess, None
         retry = self._solve(self._extra_problem(twin), P, guess)
         logger.debug("NMPC %s: %s failed (%s), IPOPT retry: %s", prob.settings.variant,
-                     self.settings.solver.name, res.status, retry.status)
+                     name, res.status, retry.status)
         retry.status = f"{res.status}; ipopt: {retry.status}"
         retry.solve_time_s += res.solve_time_s
         retry.iterations += res.iterations
@@ -263,10 +311,20 @@ class NMPCPolicy:
         return None
 
     def _solve_params(self, P: np.ndarray, index: int) -> tuple[np.ndarray, PolicyInfo]:
+        self._t_start = time.thread_time()
+        tau, info, out_of_time = self._solve_chain(P, index)
+        # over budget: a solver stopped on its time limit or a solve was skipped (the plan
+        # applied is then the shifted previous one), or the whole step took longer
+        info["deadline_missed"] = bool(out_of_time or self._time_left() < 0.0)
+        return tau, info
+
+    def _solve_chain(self, P: np.ndarray, index: int) -> tuple[np.ndarray, PolicyInfo, bool]:
+        """The solve and the fallback chain of the module doc; the flag: out of time."""
         if not math.isfinite(float(P.sum())):  # NaN or inf anywhere
             self._solutions.pop(index, None)
             logger.debug("NMPC env %d: invalid observation, fallback zero torque", index)
-            return np.zeros(ACTION_DIM), policy_info("invalid_observation", False, 0.0, 0, "zero")
+            return (np.zeros(ACTION_DIM), policy_info("invalid_observation", False, 0.0, 0, "zero"),
+                    False)
         mem = self._memory.setdefault(index, {})
         prob = self.problem
         pre = self._hard_status(P) if self.settings.variant == "hard" else None
@@ -280,24 +338,31 @@ class NMPCPolicy:
             res, guess, source = self._solve_robust(prob, "ipopt", P, mem, "main")
         if res.success:
             self._store(prob, res, P, mem, "main", index)
-            return res.w[:ACTION_DIM].copy(), policy_info(res.status, True, res.solve_time_s,
-                                                          res.iterations, source, res.slack_max)
-        if guess is not None:
+            return (res.w[:ACTION_DIM].copy(), policy_info(res.status, True, res.solve_time_s,
+                                                           res.iterations, source, res.slack_max),
+                    res.out_of_time)
+        if guess is not None and warm is not None:
             self._keep_shifted(prob, guess, P, mem, "main")
+        elif guess is not None:
+            self._keep_iterate(prob, res, P, mem, "main")
         # ---- fallback chain (documented in the module docstring)
-        elapsed, iters = res.solve_time_s, res.iterations
-        if self.settings.variant == "hard":
+        elapsed, iters, late = res.solve_time_s, res.iterations, res.out_of_time
+        if self.settings.variant == "hard" and self._time_left() <= 0.0:
+            late = True
+            res.status = f"{res.status}; deadline: no time for the soft fallback"
+        elif self.settings.variant == "hard":
             fb = self._extra_problem("soft")
             fres, fguess, _ = self._solve_robust(fb, "soft_ipopt", P, mem, "fallback")
             elapsed += fres.solve_time_s
             iters += fres.iterations
+            late = late or fres.out_of_time
             if fres.success:
                 self._store(fb, fres, P, mem, "fallback", index)
                 logger.debug("NMPC env %d: %s, fallback soft (%s)", index, res.status, fres.status)
-                return fres.w[:ACTION_DIM].copy(), policy_info(res.status, False, elapsed, iters,
-                                                               "soft", fres.slack_max)
+                return (fres.w[:ACTION_DIM].copy(), policy_info(res.status, False, elapsed, iters,
+                                                                "soft", fres.slack_max), late)
             self._keep_shifted(fb, fguess, P, mem, "fallback")
-        if (guess is not None and warm is not None
+        if (guess is not None and warm is not None and warm.solved
                 and np.all(np.isfinite(guess[0][:ACTION_DIM]))):
             tau, source = guess[0][:ACTION_DIM].copy(), "previous_plan"
             self._solutions[index] = guess[0].copy()
@@ -306,7 +371,7 @@ class NMPCPolicy:
             self._solutions.pop(index, None)
         logger.debug("NMPC env %d: %s, fallback %s", index, res.status, source)
         tau = np.clip(np.nan_to_num(tau), -self._limit, self._limit)
-        return tau, policy_info(res.status, False, elapsed, iters, source)
+        return tau, policy_info(res.status, False, elapsed, iters, source), late
 
     @staticmethod
     def _guess(prob: NLPProblem, P: np.ndarray, warm: _Warm | None
@@ -342,7 +407,22 @@ class NMPCPolicy:
         if key in mem:
             x0, lam_w, lam_g = guess
             mem[key] = _Warm(x0[prob.shift_w], lam_w[prob.shift_w], lam_g[prob.shift_g],
-                             P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy())
+                             P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), mem[key].solved)
+
+    @staticmethod
+    def _keep_iterate(prob: NLPProblem, res: _Result, P: np.ndarray, mem: dict[str, _Warm],
+                      key: str) -> None:
+        """After a failed cold start keep the solver's last iterate (shifted) as the next guess,
+        so that the next step does not start from scratch again; it is never applied."""
+        if res.w is None or not np.all(np.isfinite(res.w)):
+            return
+        lam_w = res.lam_w if res.lam_w is not None and np.all(np.isfinite(res.lam_w)) else None
+        lam_g = res.lam_g if res.lam_g is not None and np.all(np.isfinite(res.lam_g)) else None
+        w = np.clip(res.w, prob.lbw, prob.ubw)
+        mem[key] = _Warm(w[prob.shift_w],
+                         np.zeros(prob.n_w) if lam_w is None else lam_w[prob.shift_w],
+                         np.zeros(prob.n_g) if lam_g is None else lam_g[prob.shift_g],
+                         P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), solved=False)
 
     def _solve(self, prob: NLPProblem, P: np.ndarray,
                guess: tuple[np.ndarray, np.ndarray, np.ndarray]) -> _Result:
@@ -358,12 +438,22 @@ class NMPCPolicy:
                            time.perf_counter() - t0, 0)
         n_w, n_g = prob.n_w, prob.n_g
         status = str(stats.get("return_status", "unknown"))
-        success = bool(stats.get("success", False)) and math.isfinite(float(out.sum()))
-        w = out[:n_w]
-        if prob.settings.solver.name == "ipopt":
-            # IPOPT may end up to bound_relax_factor (1e-8 relative) outside the variable bounds.
-            w = np.clip(w, prob.lbw, prob.ubw)
-        return _Result(status, success, w, out[n_w:2 * n_w], out[2 * n_w:2 * n_w + n_g],
-                       elapsed, int(stats.get("iter_count", 0)),
+        finite = math.isfinite(float(out.sum()))
+        success = bool(stats.get("success", False)) and finite
+        w, lam_w, lam_g = out[:n_w], out[n_w:2 * n_w], out[2 * n_w:2 * n_w + n_g]
+        name = prob.settings.solver.name
+        if name == "ipopt":
+            # IPOPT ends up to bound_relax_factor (1e-8 relative) outside the variable bounds and
+            # its interior point about 1e-7 inside active ones; snapped onto them, so that an
+            # SQP warm start from it sees the active bounds as active (NLPProblem.snap_to_bounds)
+            w = prob.snap_to_bounds(w)
+        elif name == "rti":
+            # one iteration by design: a solved QP (a finite step) is the result
+            success = finite and status in _RTI_OK
+        elif not success and finite and status in _SQP_STALLED and prob.converged(w, P, lam_w, lam_g):
+            success = True
+            status = f"Solve_Succeeded (scaled KKT; {status})"
+        return _Result(status, success, w, lam_w, lam_g, elapsed, int(stats.get("iter_count", 0)),
                        max(0.0, float(out[-1]) - self.settings.params.d_safe)
-                       if prob.settings.soft else None)
+                       if prob.settings.soft else None,
+                       out_of_time=status in _OUT_OF_TIME)

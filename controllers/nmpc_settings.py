@@ -6,7 +6,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from controllers.solvers import SolverOptions
+from controllers.solvers import DEADLINE_FRACTION, SolverOptions
 from corridor_env.costs import EXTRA_VARIANTS, NMPC_VARIANTS, SOFT_VARIANTS, CostWeights, SlackPenalty
 from corridor_env.geometry import HEADING_REFERENCES
 from corridor_env.params import RobotParams, is_integer
@@ -14,8 +14,15 @@ from corridor_env.params import RobotParams, is_integer
 SHOOTING = ("single", "multiple")
 #: Keyword overrides accepted by :func:`settings_from_env` / ``NMPCPolicy.from_env``.
 OVERRIDES = ("horizon", "Q", "R", "Q_T", "rho_base", "gamma", "lambda_lin", "shooting",
-             "max_iter", "tol", "qpsol", "jit")
+             "max_iter", "tol", "qpsol", "convexify", "compiled", "jit", "compiler", "deadline_s")
+#: Overrides that go to :class:`~controllers.solvers.SolverOptions` (``jit`` is an alias of
+#: ``compiled``).
+_SOLVER_FIELDS = ("max_iter", "tol", "qpsol", "convexify", "compiled", "compiler", "deadline_s")
 _PENALTY_FIELDS = ("rho_base", "gamma", "lambda_lin")
+#: Variants without a default real-time budget: ``footprint``'s IPOPT solves (cold starts,
+#: retries) take 10-16 ms CPU median, 30-75 ms at worst (``corridor-nmpc bench solvers``), so a
+#: 20 ms budget cuts them and the closed loop degrades; pass ``deadline_s`` to impose one.
+NO_DEFAULT_DEADLINE: tuple[str, ...] = ("footprint",)
 ALL_VARIANTS: tuple[str, ...] = NMPC_VARIANTS  # kept as an alias of corridor_env.costs.NMPC_VARIANTS
 _SOFT = SOFT_VARIANTS + EXTRA_VARIANTS
 
@@ -31,7 +38,9 @@ class NMPCSettings:
         weights: Q, R, Q_T of the cost [2.3].
         penalty: slack penalty [2.11-2.13] for the soft variants, ``None`` for standard/hard.
         horizon: N_p.
-        solver: solver name and options.
+        solver: solver name and options; a ``sqp``/``rti`` solver without ``deadline_s`` gets
+            the default budget ``DEADLINE_FRACTION * params.dt`` (20 ms at T_s = 50 ms), except
+            for the variants in :data:`NO_DEFAULT_DEADLINE`.
         shooting: ``"single"`` (default: inputs and slacks are the decision variables, states
             eliminated; small dense QPs for sqpmethod/daqp) or ``"multiple"`` (predicted states
             too, the model as equality constraints; sparse QPs, suits qrqp). Both solve the same
@@ -64,6 +73,10 @@ class NMPCSettings:
             raise ValueError(f"horizon must be an integer >= 2, got {self.horizon!r}")
         if self.shooting not in SHOOTING:
             raise ValueError(f"shooting must be one of {SHOOTING}, got {self.shooting!r}")
+        if (self.solver.deadline_s is None and self.solver.name != "ipopt"
+                and self.variant not in NO_DEFAULT_DEADLINE):
+            object.__setattr__(self, "solver", dataclasses.replace(
+                self.solver, deadline_s=DEADLINE_FRACTION * self.params.dt))
         if self.corridor_heading not in HEADING_REFERENCES:
             raise ValueError(f"corridor_heading must be one of {HEADING_REFERENCES}, "
                              f"got {self.corridor_heading!r}")
@@ -108,7 +121,13 @@ def settings_from_env(env: Any, variant: str = "improved", solver: str = "sqp",
     if is_integer(horizon) and not 2 <= horizon <= base.horizon:
         raise ValueError(f"horizon must be between 2 and the env's preview horizon {base.horizon}, "
                          f"got {horizon!r}")
-    solver_kw = {k: overrides[k] for k in ("max_iter", "tol", "qpsol", "jit") if k in overrides}
+    solver_kw = {k: overrides[k] for k in _SOLVER_FIELDS if k in overrides}
+    if "jit" in overrides:
+        if "compiled" in overrides:
+            raise ValueError("give compiled or its alias jit, not both")
+        if not isinstance(overrides["jit"], bool):
+            raise ValueError(f"jit must be True or False, got {overrides['jit']!r}")
+        solver_kw["compiled"] = overrides["jit"]
     return NMPCSettings(
         variant=variant,
         params=base.params,

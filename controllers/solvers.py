@@ -1,85 +1,152 @@
-"""NLP solver choices for the NMPC controllers: names, paper settings and quiet CasADi options."""
+"""NLP solver choices for the NMPC controllers: names, paper settings, the real-time budget and
+quiet CasADi options.
+
+``sqp`` (default): CasADi ``sqpmethod`` with the exact Hessian of the Lagrangian, convexified
+on the torques at their bounds (``NLPProblem._convexified_hessian``), and a bundled active-set
+QP solver.
+``rti``: the real-time iteration, one warm-started SQP iteration per step (full step, no line
+search). ``ipopt``: the paper's solver (MUMPS, 500 iterations, tolerance 1e-6).
+
+Real-time budget (``deadline_s``, default :data:`DEADLINE_FRACTION` x T_s = 20 ms at T_s =
+50 ms): ``sqpmethod`` has no time limit in CasADi 3.8 (its options are iteration limits only),
+so it is bounded by ``max_iter``; IPOPT, when it retries a failed SQP step, runs under
+``max_cpu_time`` = :data:`RETRY_SHARE` x ``deadline_s`` and only starts while at least that much
+of the budget is left (``controllers.nmpc``). The budget is CPU time of the controller's thread
+(on a dedicated core the same as wall time); benchmarks report both.
+"""
 
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from typing import Any
 
 from corridor_env.params import is_integer, is_real
 
-#: ``sqp``: CasADi ``sqpmethod`` (exact Hessian) with a bundled active-set QP solver (default:
-#: fastest here and reaches the IPOPT optimum, see ``scripts/bench_solvers.py``). ``ipopt``: the
-#: paper's solver (MUMPS, 500 iterations, tolerance 1e-6).
-SOLVERS: tuple[str, ...] = ("sqp", "ipopt")
-#: QP solvers for ``sqp``, both bundled with CasADi: ``daqp`` (dual active set for dense QPs) and
-#: ``qrqp`` (sparse QR active set). ``auto``: daqp with single shooting, qrqp with multiple
-#: shooting (the fast pairs on this problem, see ``scripts/bench_solvers.py``).
+SOLVERS: tuple[str, ...] = ("sqp", "rti", "ipopt")
+#: QP solvers for ``sqp``/``rti``, both bundled with CasADi: ``daqp`` (dual active set for dense
+#: QPs) and ``qrqp`` (sparse QR active set). ``auto``: daqp with single shooting, qrqp with
+#: multiple shooting.
 QPSOLS: tuple[str, ...] = ("auto", "daqp", "qrqp")
-_PLUGINS = {"sqp": "sqpmethod", "ipopt": "ipopt"}
+_PLUGINS = {"sqp": "sqpmethod", "rti": "sqpmethod", "ipopt": "ipopt"}
+#: Default real-time budget per step as a fraction of the sample period T_s: 0.4 x 50 ms = 20 ms
+#: leaves 30 ms of every period for state estimation, communication and actuation, and is 20x
+#: the default solver's p99 (about 1 ms), so only abnormal steps reach it.
+DEADLINE_FRACTION = 0.4
+#: Share of ``deadline_s`` an IPOPT retry may use (its ``max_cpu_time``); it starts only while
+#: this much of the budget is left.
+RETRY_SHARE = 0.75
+#: Environment variable that switches compiled NLP functions off (``0``) by default.
+COMPILE_ENV = "CORRIDOR_NMPC_COMPILE"
+
+
+def compile_default() -> bool:
+    """Default of :attr:`SolverOptions.compiled`: on, unless ``$CORRIDOR_NMPC_COMPILE`` is
+    ``0``/``false``/``no``/``off``."""
+    return os.environ.get(COMPILE_ENV, "1").strip().lower() not in ("0", "false", "no", "off")
 
 
 @dataclass(frozen=True)
 class SolverOptions:
-    """Solver name, iteration limit, tolerance, (for ``sqp``) the QP solver, and opt-in JIT.
+    """Solver name, limits, tolerance, QP solver, Hessian convexification, compilation, budget.
 
-    ``tol`` is IPOPT's ``tol`` and sqpmethod's ``tol_pr``/``tol_du``. ``max_iter`` defaults to the
-    paper's 500 for IPOPT and to 50 SQP iterations (warm-started solves take 1-5; a solve
-    that needs more is handed to IPOPT by the policy).
+    Attributes:
+        name: ``sqp``, ``rti`` or ``ipopt``.
+        max_iter: iteration limit; default 500 for IPOPT (the paper's), 50 for ``sqp``
+            (warm-started steps take 1-7), 1 for ``rti`` (fixed).
+        tol: IPOPT's ``tol``; sqpmethod's ``tol_pr``/``tol_du``. A ``sqp`` solve that stops on
+            its step size is accepted when its KKT residual meets ``tol`` with IPOPT's scaling
+            (``NLPProblem.converged``).
+        qpsol: QP solver of ``sqp``/``rti`` (:data:`QPSOLS`).
+        convexify: convexify the exact Hessian for the QP (``sqp``/``rti``; see
+            ``controllers.nlp``). False gives sqpmethod's plain exact Hessian.
+        compiled: compile the NLP functions to C (CasADi JIT, cached on disk,
+            ``controllers.nlp``); falls back to the uncompiled functions without a C compiler.
+            None: on unless ``$CORRIDOR_NMPC_COMPILE=0``.
+        compiler: C compiler for ``compiled`` (default ``$CC`` or ``gcc``).
+        deadline_s: real-time budget per step (CPU s); None: :data:`DEADLINE_FRACTION` x T_s
+            for ``sqp``/``rti`` (set by ``NMPCSettings``; not for ``footprint``, see
+            ``NO_DEFAULT_DEADLINE`` there), no budget for ``ipopt`` (the paper's solver
+            settings); ``math.inf``: no budget.
     """
 
     name: str = "sqp"
     max_iter: int | None = None
     tol: float = 1e-6
     qpsol: str = "auto"
-    jit: bool = False
+    convexify: bool = True
+    compiled: bool | None = None
+    compiler: str | None = None
+    deadline_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.name not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got {self.name!r}")
         if self.max_iter is None:
-            object.__setattr__(self, "max_iter", 500 if self.name == "ipopt" else 50)
+            object.__setattr__(self, "max_iter", {"ipopt": 500, "sqp": 50, "rti": 1}[self.name])
         if not is_integer(self.max_iter) or self.max_iter < 1:
             raise ValueError(f"max_iter must be a positive integer, got {self.max_iter!r}")
+        if self.name == "rti" and self.max_iter != 1:
+            raise ValueError(f"max_iter must be 1 for the real-time iteration, got {self.max_iter!r}")
         if not is_real(self.tol) or not math.isfinite(self.tol) or self.tol <= 0:
             raise ValueError(f"tol must be positive and finite, got {self.tol!r}")
-        if not isinstance(self.jit, bool):
-            raise ValueError(f"jit must be True or False, got {self.jit!r}")
+        for flag in ("convexify",):
+            if not isinstance(getattr(self, flag), bool):
+                raise ValueError(f"{flag} must be True or False, got {getattr(self, flag)!r}")
+        if self.compiled is None:
+            object.__setattr__(self, "compiled", compile_default())
+        if not isinstance(self.compiled, bool):
+            raise ValueError(f"compiled must be True, False or None, got {self.compiled!r}")
+        if self.compiler is not None and (not isinstance(self.compiler, str) or not self.compiler):
+            raise ValueError(f"compiler must be a non-empty string or None, got {self.compiler!r}")
         if self.qpsol not in QPSOLS:
             raise ValueError(f"qpsol must be one of {QPSOLS}, got {self.qpsol!r}")
+        if self.deadline_s is not None and (not is_real(self.deadline_s) or math.isnan(self.deadline_s)
+                                            or self.deadline_s <= 0):
+            raise ValueError(f"deadline_s must be positive (math.inf: no budget) or None, "
+                             f"got {self.deadline_s!r}")
 
     @property
     def plugin(self) -> str:
         """The CasADi ``nlpsol`` plugin name."""
         return _PLUGINS[self.name]
 
+    @property
+    def budget_s(self) -> float:
+        """``deadline_s`` as a number (``math.inf`` without a budget)."""
+        return math.inf if self.deadline_s is None else float(self.deadline_s)
+
+    @property
+    def c_compiler(self) -> str:
+        """The C compiler ``compiled`` uses: ``compiler``, else ``$CC``, else ``gcc``."""
+        return self.compiler or os.environ.get("CC") or "gcc"
+
     def qp_solver(self, shooting: str) -> str:
-        """The QP solver ``sqp`` uses with this shooting (resolves ``auto``)."""
+        """The QP solver ``sqp``/``rti`` uses with this shooting (resolves ``auto``)."""
         if self.qpsol != "auto":
             return self.qpsol
         return "daqp" if shooting == "single" else "qrqp"
 
     def casadi_options(self, shooting: str = "single") -> dict[str, Any]:
-        """``nlpsol`` options: expanded SX, no output on stdout, no exception on failure."""
+        """``nlpsol`` options: expanded SX, no output on stdout, no exception on failure (the
+        JIT options are added by ``controllers.nlp``)."""
         common: dict[str, Any] = {"expand": True, "print_time": False, "error_on_fail": False}
-        if self.jit:
-            # Opt-in: compile the NLP functions to C with the system compiler (about 8 s per
-            # build here, about 30 % faster solves; see scripts/bench_solvers.py).
-            common.update({"jit": True, "compiler": "shell",
-                           "jit_options": {"flags": ["-O1"], "verbose": False}})
         if self.name == "ipopt":
-            return {
-                **common,
-                "ipopt": {
-                    "linear_solver": "mumps",
-                    "max_iter": self.max_iter,
-                    "tol": self.tol,
-                    "print_level": 0,
-                    "sb": "yes",
-                    # The paper warm-starts every controller: primal and dual initial point.
-                    "warm_start_init_point": "yes",
-                },
+            ipopt: dict[str, Any] = {
+                "linear_solver": "mumps",
+                "max_iter": self.max_iter,
+                "tol": self.tol,
+                "print_level": 0,
+                "sb": "yes",
+                # The paper warm-starts every controller: primal and dual initial point.
+                "warm_start_init_point": "yes",
             }
+            if math.isfinite(self.budget_s):
+                # CPU time, as the policy's budget: on a dedicated core it is the wall time;
+                # on a shared machine the wall time adds the preemption by other processes
+                ipopt["max_cpu_time"] = self.budget_s
+            return {**common, "ipopt": ipopt}
         qpsol = self.qp_solver(shooting)
         if qpsol == "qrqp":
             qp_opts: dict[str, Any] = {"print_iter": False, "print_header": False,
@@ -88,7 +155,7 @@ class SolverOptions:
                                        "max_iter": 100}
         else:
             qp_opts = {"error_on_fail": False}
-        return {
+        opts = {
             **common,
             "qpsol": qpsol,
             "qpsol_options": qp_opts,
@@ -99,3 +166,7 @@ class SolverOptions:
             "tol_pr": self.tol,
             "tol_du": self.tol,
         }
+        if self.name == "rti":
+            # One full Newton-type step from the shifted previous solution: no line search.
+            opts["max_iter_ls"] = 0
+        return opts

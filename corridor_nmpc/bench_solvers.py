@@ -1,0 +1,312 @@
+"""Per-step cost of the NMPC solvers, each configuration run alone, in one command.
+
+Part 1 (the paper's recovery scenarios, 631 samples): for every variant and solver
+configuration, one closed loop per scenario; per configuration: median, p99 and max of the CPU
+time of ``predict`` (the controller's thread) and of its wall time, the warm-started steps that
+needed an IPOPT retry, the cold starts, the steps over the real-time budget
+(``last_info["deadline_missed"]``) and the largest closed-loop difference of e_lat against the
+IPOPT run (the paper's solver) of the same scenario.
+
+Part 2 (campaigns, default configuration): random starts (``|e_lat,0| <= 0.12`` m,
+``|e_psi,0| <= 0.3`` rad, every scenario of the paper) and plant mismatch (payload, rolling
+resistance, viscous friction, actuator lag, torque noise, RK4 plant), at least
+``--campaign-steps`` steps per variant each: retries, deadline misses, the fraction of steps
+whose CPU (wall) time exceeded the budget, and the worst case.
+
+Configurations run one after the other, never interleaved (interleaving slows each 2-2.5x
+through the caches). Times are from a shared machine: CPU time is what the budget measures;
+wall time adds the preemption by other processes.
+
+    corridor-nmpc bench solvers [--out results/bench_solvers] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+import corridor_env  # noqa: F401  (registers the env)
+from controllers import NMPCPolicy
+from corridor_env.costs import NMPC_VARIANTS
+
+logger = logging.getLogger(__name__)
+
+SCENARIOS = ("recovery_line", "recovery_circle")
+CAMPAIGN_SCENARIOS = ("nominal_line", "nominal_circle", "recovery_line", "recovery_circle",
+                      "hardware_line", "hardware_circle")
+#: name -> NMPCPolicy.from_env keywords. ``sqp`` is the uncompiled path (the fallback without a
+#: C compiler), ``compiled`` the default, ``ipopt`` the paper's solver (the reference).
+CONFIGS: dict[str, dict[str, Any]] = {
+    "sqp": {"solver": "sqp", "compiled": False},
+    "compiled": {"solver": "sqp", "compiled": True},
+    "rti": {"solver": "rti", "compiled": True},
+    "ipopt": {"solver": "ipopt", "compiled": False},
+}
+DEFAULT = "compiled"
+REFERENCE = "ipopt"
+#: Plant mismatch of the campaign (ranges drawn per episode).
+MISMATCH = {"payload_mass": (0.0, 100.0), "rolling_resistance": (0.0, 0.02),
+            "viscous_friction": (0.0, 5.0), "actuator_lag": (0.0, 0.1),
+            "torque_noise_std": (0.0, 1.0), "integrator": "rk4", "substeps": 4}
+RANDOM_RANGE = (0.12, 0.3)
+TARGETS = {"retry_pct_paper": 0.0, "retry_pct_random": 0.5, "p99_ms_recovery": 1.0,
+           "median_ms_compiled_improved": 0.25, "median_ms_rti": 0.15,
+           "median_ms_footprint": 0.6, "p99_ms_footprint": 5.0, "agreement_m": 1e-6}
+
+
+@dataclass
+class Run:
+    """Per-step records of one or more closed loops of one configuration."""
+
+    cpu: list[float] = field(default_factory=list)
+    wall: list[float] = field(default_factory=list)
+    retries: int = 0
+    cold: int = 0
+    cold_ipopt_ok: int = 0
+    missed: int = 0
+    failed: int = 0
+    e_lat: list[list[float]] = field(default_factory=list)
+
+    def summary(self, budget_s: float) -> dict[str, Any]:
+        """Statistics in ms and counts (``budget_s``: the step budget, for the overrun share)."""
+        cpu = np.asarray(self.cpu) * 1e3
+        wall = np.asarray(self.wall) * 1e3
+        n = max(cpu.size, 1)
+        warm = max(cpu.size - self.cold, 1)
+        b = budget_s * 1e3
+        return {
+            "steps": int(cpu.size),
+            "cpu_median_ms": float(np.median(cpu)), "cpu_p99_ms": float(np.percentile(cpu, 99)),
+            "cpu_max_ms": float(cpu.max()),
+            "wall_median_ms": float(np.median(wall)), "wall_p99_ms": float(np.percentile(wall, 99)),
+            "wall_max_ms": float(wall.max()),
+            "retries": self.retries, "retry_pct": 100.0 * self.retries / warm,
+            "cold_starts": self.cold, "deadline_missed": self.missed,
+            "deadline_missed_pct": 100.0 * self.missed / n, "failed_steps": self.failed,
+            "cpu_over_budget_pct": 100.0 * float(np.mean(cpu > b)) if math.isfinite(b) else 0.0,
+            "wall_over_budget_pct": 100.0 * float(np.mean(wall > b)) if math.isfinite(b) else 0.0,
+        }
+
+
+def run_loops(env: gym.Env, pol: NMPCPolicy, episodes: list[dict[str, Any]], run: Run,
+              steps: int | None = None) -> None:
+    """Closed loops of ``pol`` on ``env`` for each ``reset`` keyword set of ``episodes``."""
+    for reset_kw in episodes:
+        obs, _ = env.reset(**reset_kw)
+        pol.reset()
+        trace = []
+        k = 0
+        done = False
+        while not done and (steps is None or k < steps):
+            c0, t0 = time.thread_time(), time.perf_counter()
+            action, _ = pol.predict(obs)
+            run.wall.append(time.perf_counter() - t0)
+            run.cpu.append(time.thread_time() - c0)
+            info = pol.last_info
+            status = info["status"]
+            if status.startswith("ipopt (cold start)"):
+                run.cold += 1
+                run.cold_ipopt_ok += bool(info["success"])
+            else:
+                run.retries += "; ipopt: " in status
+            run.missed += bool(info["deadline_missed"])
+            run.failed += not info["success"]
+            obs, _, term, trunc, step_info = env.step(action)
+            trace.append(float(step_info["e_lat"]))
+            done = term or trunc
+            k += 1
+        run.e_lat.append(trace)
+
+
+def make_policy(env: gym.Env, variant: str, config: str) -> tuple[NMPCPolicy, float]:
+    """The policy of a configuration and its construction time (s)."""
+    t0 = time.perf_counter()
+    pol = NMPCPolicy.from_env(env, variant=variant, **CONFIGS[config])
+    return pol, time.perf_counter() - t0
+
+
+def fatrop_status() -> dict[str, Any]:
+    """Whether CasADi's bundled fatrop can solve this project's NLP, and why not."""
+    available = bool(ca.has_nlpsol("fatrop"))
+    return {
+        "available_in_casadi": available,
+        "benchmarked": False,
+        "reason": ("fatrop needs a stage-wise NLP: per stage the states, then the inputs, the "
+                   "dynamics rows before the path rows, and x0 fixed by bounds (see its structure "
+                   "detection). The project's NLP orders w as all inputs, all slacks, then all "
+                   "states, with X_0 a parameter; a stage-wise formulation would be a second NLP "
+                   "of every corridor variant, not a solver option, so it is not benchmarked."),
+    }
+
+
+def bench_paper(variants: list[str], configs: list[str], n_samples: int,
+                progress: bool) -> dict[str, Any]:
+    """Part 1: every variant x configuration alone on the recovery scenarios."""
+    out: dict[str, Any] = {}
+    cases = [(v, c) for v in variants for c in configs]
+    for variant, config in tqdm(cases, desc="paper scenarios", disable=not progress):
+        per_scen = {}
+        for scenario in SCENARIOS:
+            env = gym.make("CorridorTracking-v0", scenario=scenario, n_samples=n_samples)
+            pol, build_s = make_policy(env, variant, config)
+            run = Run()
+            run_loops(env, pol, [{}], run)
+            row = run.summary(pol.settings.solver.budget_s)
+            row["build_s"] = build_s
+            row["compiled"] = bool(pol.problem.compiled)
+            row["budget_ms"] = pol.settings.solver.budget_s * 1e3
+            row["e_lat"] = run.e_lat[0]
+            per_scen[scenario] = row
+        out.setdefault(variant, {})[config] = per_scen
+    for by_cfg in out.values():
+        ref = by_cfg.get(REFERENCE)
+        for by_scen in by_cfg.values():
+            for scenario, row in by_scen.items():
+                if ref is not None:
+                    a = np.asarray(row["e_lat"])
+                    b = np.asarray(ref[scenario]["e_lat"])
+                    row["max_abs_de_lat_vs_ipopt_m"] = float(np.max(np.abs(a - b)))
+        for by_scen in by_cfg.values():
+            for row in by_scen.values():
+                del row["e_lat"]
+    return out
+
+
+def bench_campaigns(variants: list[str], steps: int, episode_steps: int,
+                    progress: bool) -> dict[str, Any]:
+    """Part 2: random-start and plant-mismatch campaigns of the default configuration."""
+    out: dict[str, Any] = {}
+    per_scen = math.ceil(steps / len(CAMPAIGN_SCENARIOS) / episode_steps)
+    cases = [(v, c) for v in variants for c in ("random_start", "plant_mismatch")]
+    for variant, campaign in tqdm(cases, desc="campaigns", disable=not progress):
+        run = Run()
+        budget = math.inf
+        for scenario in CAMPAIGN_SCENARIOS:
+            kw: dict[str, Any] = {"n_samples": episode_steps + 1}
+            if campaign == "random_start":
+                kw["initial_error_range"] = RANDOM_RANGE
+            else:
+                kw["plant_effects"] = MISMATCH
+            env = gym.make("CorridorTracking-v0", scenario=scenario, **kw)
+            pol, _ = make_policy(env, variant, DEFAULT)
+            budget = pol.settings.solver.budget_s
+            run_loops(env, pol, [{"seed": s} for s in range(per_scen)], run)
+        row = run.summary(budget)
+        row["budget_ms"] = budget * 1e3
+        out.setdefault(variant, {})[campaign] = row
+    return out
+
+
+def to_markdown(result: dict[str, Any]) -> str:
+    """Markdown tables of :func:`run` output."""
+    lines = [f"# NMPC solvers, each configuration alone ({result['machine']})", "",
+             f"CasADi {result['casadi']}; times in ms per `predict`; CPU = the controller's thread, "
+             "wall = elapsed (shared machine). Retries: warm-started steps solved by the IPOPT "
+             "retry (cold starts are IPOPT by design and listed apart). de_lat: largest "
+             "closed-loop |e_lat| difference against IPOPT.", ""]
+    lines += ["## Recovery scenarios (631 samples)", "",
+              "| variant | config | scenario | CPU median | CPU p99 | CPU max | wall median | "
+              "wall p99 | wall max | retries | cold | deadline missed | de_lat vs IPOPT m | "
+              "compiled | build s |", "|" + "---|" * 15]
+    for variant, by_cfg in result["paper"].items():
+        for config, by_scen in by_cfg.items():
+            for scenario, r in by_scen.items():
+                lines.append(
+                    f"| {variant} | {config} | {scenario} | {r['cpu_median_ms']:.3f} | "
+                    f"{r['cpu_p99_ms']:.3f} | {r['cpu_max_ms']:.2f} | {r['wall_median_ms']:.3f} | "
+                    f"{r['wall_p99_ms']:.3f} | {r['wall_max_ms']:.2f} | {r['retries']} | "
+                    f"{r['cold_starts']} | {r['deadline_missed']} | "
+                    f"{r.get('max_abs_de_lat_vs_ipopt_m', float('nan')):.1e} | "
+                    f"{'yes' if r['compiled'] else 'no'} | {r['build_s']:.1f} |")
+    if result.get("campaigns"):
+        lines += ["", f"## Campaigns, default configuration ({DEFAULT})", "",
+                  "| variant | campaign | steps | retry % | deadline missed % | CPU > budget % | "
+                  "wall > budget % | CPU median | CPU p99 | CPU max | wall max | budget ms |",
+                  "|" + "---|" * 12]
+        for variant, by_c in result["campaigns"].items():
+            for campaign, r in by_c.items():
+                lines.append(
+                    f"| {variant} | {campaign} | {r['steps']} | {r['retry_pct']:.2f} | "
+                    f"{r['deadline_missed_pct']:.2f} | {r['cpu_over_budget_pct']:.2f} | "
+                    f"{r['wall_over_budget_pct']:.2f} | {r['cpu_median_ms']:.3f} | "
+                    f"{r['cpu_p99_ms']:.3f} | {r['cpu_max_ms']:.2f} | {r['wall_max_ms']:.2f} | "
+                    f"{r['budget_ms']:.0f} |")
+    fat = result["fatrop"]
+    lines += ["", "## fatrop", "",
+              f"Available in CasADi: {fat['available_in_casadi']}; benchmarked: "
+              f"{fat['benchmarked']}. {fat['reason']}", ""]
+    return "\n".join(lines) + "\n"
+
+
+def run(variants: list[str], configs: list[str], n_samples: int, campaign_steps: int,
+        episode_steps: int, progress: bool = True) -> dict[str, Any]:
+    """Both parts; a JSON-ready dict."""
+    result: dict[str, Any] = {
+        "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+        "casadi": ca.__version__, "n_samples": n_samples, "configs": CONFIGS,
+        "paper": bench_paper(variants, configs, n_samples, progress),
+        "campaigns": (bench_campaigns(variants, campaign_steps, episode_steps, progress)
+                      if campaign_steps > 0 else {}),
+        "fatrop": fatrop_status(), "targets": TARGETS,
+    }
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line (``corridor-nmpc bench solvers``); returns the exit status."""
+    parser = argparse.ArgumentParser(prog="corridor-nmpc bench solvers",
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument("--variants", nargs="+", default=list(NMPC_VARIANTS),
+                        help="NMPC variants (default: all)")
+    parser.add_argument("--configs", nargs="+", default=list(CONFIGS),
+                        help=f"solver configurations (default: {' '.join(CONFIGS)})")
+    parser.add_argument("--n-samples", type=int, default=631,
+                        help="samples per recovery episode (default: 631)")
+    parser.add_argument("--campaign-steps", type=int, default=10_000,
+                        help="steps per variant of each campaign, 0 to skip (default: 10000)")
+    parser.add_argument("--episode-steps", type=int, default=200,
+                        help="steps per campaign episode (default: 200)")
+    parser.add_argument("--out", type=Path, default=Path("results/bench_solvers"),
+                        help="output directory for bench_solvers.json/.md "
+                             "(default: results/bench_solvers)")
+    parser.add_argument("--quick", action="store_true",
+                        help="smoke run: 60 samples, 600 campaign steps (default: off)")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    args = parser.parse_args(argv)
+    bad = sorted(set(args.variants) - set(NMPC_VARIANTS))
+    if bad:
+        parser.error(f"unknown variant(s) {bad}; choose from {list(NMPC_VARIANTS)}")
+    bad = sorted(set(args.configs) - set(CONFIGS))
+    if bad:
+        parser.error(f"unknown configuration(s) {bad}; choose from {list(CONFIGS)}")
+    if args.n_samples < 3:
+        parser.error("--n-samples must be >= 3")
+    if args.campaign_steps < 0 or args.episode_steps < 1:
+        parser.error("--campaign-steps must be >= 0 and --episode-steps >= 1")
+    if args.quick:
+        args.n_samples, args.campaign_steps, args.episode_steps = 60, 600, 50
+    result = run(args.variants, args.configs, args.n_samples, args.campaign_steps,
+                 args.episode_steps, progress=not args.no_progress)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "bench_solvers.json").write_text(json.dumps(result, indent=2))
+    md = to_markdown(result)
+    (args.out / "bench_solvers.md").write_text(md)
+    print(md)
+    print(f"wrote {args.out / 'bench_solvers.json'} and {args.out / 'bench_solvers.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
