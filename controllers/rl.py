@@ -1,9 +1,21 @@
-"""Trained stable-baselines3 policies (PPO, SAC) behind the controllers' ``predict()`` API.
+"""Trained stable-baselines3 policies (PPO, SAC, PPO-Lagrangian) behind the controllers' ``predict()`` API.
 
-A model directory holds ``model.zip``, ``env_kwargs.json`` (the ``CorridorTracking-v0`` keyword
-arguments the policy was trained with: ``horizon``, ``obs_frame``, ...), ``algo.json`` and, when
-VecNormalize was used, ``vecnormalize.pkl``. :meth:`RLPolicy.make_env` builds an evaluation env
-with the matching observation layout; observation normalisation happens inside ``predict``.
+:meth:`RLPolicy.load` reads three layouts:
+
+* a **project model directory** (what :meth:`RLPolicy.save` writes, and the shipped ``models/ppo``,
+  ``models/sac``, ``models/ppo_lagrangian``): ``model.zip``, ``algo.json`` (``{"algo": ...}``),
+  ``env_kwargs.json`` (the ``CorridorTracking-v0`` keywords of the observation layout: ``horizon``,
+  ``obs_frame``, ...) and, when VecNormalize was used, ``vecnormalize.pkl``;
+* an **rl-zoo3 run directory** ``logs/ALGO/ENV_ID_N/``: ``ENV_ID.zip`` (final model) or
+  ``best_model.zip`` (``which="best"``), ``ENV_ID/args.yml`` (algo, env id, env kwargs),
+  ``ENV_ID/config.yml`` (hyperparameters) and ``ENV_ID/vecnormalize.pkl`` (for the best model
+  ``ENV_ID/best_vecnormalize.pkl`` when :class:`corridor_nmpc.training.ValidationCallback` wrote
+  one); the evaluation env keywords are inferred from the training env id and its kwargs;
+* a **shipped model name** (``"ppo"``, ``"sac"``, ``"ppo_lagrangian"``): ``corridor_nmpc.models_dir() / name``.
+
+A missing or unreadable file, or a zip whose algorithm differs from the one the directory names,
+gives a ValueError naming the file. :meth:`RLPolicy.make_env` builds an evaluation env with the
+matching observation layout; observation normalisation happens inside ``predict``.
 """
 
 from __future__ import annotations
@@ -11,6 +23,7 @@ from __future__ import annotations
 import json
 import pickle
 import time
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -20,11 +33,23 @@ import numpy as np
 from controllers._api import PolicyInfo, as_batch, finish, policy_info
 from corridor_env.dynamics import ACTION_DIM
 
-ALGOS = ("ppo", "sac")
+ALGOS = ("ppo", "sac", "ppo_lagrangian")
 MODEL_FILE = "model.zip"
 VECNORM_FILE = "vecnormalize.pkl"
+BEST_VECNORM_FILE = "best_vecnormalize.pkl"
 ENV_KWARGS_FILE = "env_kwargs.json"
 ALGO_FILE = "algo.json"
+ZOO_ARGS_FILE = "args.yml"
+ZOO_CONFIG_FILE = "config.yml"
+#: ``CorridorTracking-v0`` keywords that describe one scenario or the training episodes, not the
+#: observation layout or the robot: dropped when a zoo run trained on CorridorTracking-v0 is loaded.
+_SCENARIO_KEYS = ("scenario", "path", "n_samples", "initial_lateral_error", "initial_heading_error",
+                  "initial_error_range", "speed", "angle", "radius", "angular_rate", "phase",
+                  "reward_scale", "terminate_on_collision", "render_mode")
+#: zoo hyperparameters that change what the policy sees; not supported by :class:`RLPolicy`.
+_UNSUPPORTED_ZOO_KEYS = ("frame_stack", "vec_env_wrapper")
+#: env wrappers named in a zoo ``config.yml`` that only change the reward (safe to drop at evaluation).
+_REWARD_ONLY_WRAPPERS = ("corridor_env.wrappers.LogCostReward",)
 
 
 def is_model_dir(path: str | Path) -> bool:
@@ -37,7 +62,105 @@ def _algo_class(algo: str) -> type:
 
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    if algo == "ppo_lagrangian":
+        from corridor_nmpc.ppo_lagrangian import PPOLagrangian
+
+        return PPOLagrangian
     return {"ppo": PPO, "sac": SAC}[algo]
+
+
+def zip_algo(path: str | Path) -> str:
+    """The algorithm that saved an SB3 zip (``ppo``, ``sac`` or ``ppo_lagrangian``), read from its
+    ``data`` entry; ValueError naming the file if it is not a readable SB3 zip of one of them."""
+    p = Path(path)
+    try:
+        with zipfile.ZipFile(p) as z:
+            data = json.loads(z.read("data"))
+    except (OSError, zipfile.BadZipFile, KeyError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{str(p)!r} is not a readable stable-baselines3 model zip: {exc}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{str(p)!r}: its 'data' entry is not a JSON object")
+    if "lagrange" in data and "clip_range" in data:
+        return "ppo_lagrangian"
+    if "clip_range" in data:
+        return "ppo"
+    if "target_entropy" in data and "tau" in data:
+        return "sac"
+    module = (data.get("policy_class") or {}).get("__module__") if isinstance(data.get("policy_class"),
+                                                                              dict) else None
+    raise ValueError(f"{str(p)!r} was saved by an algorithm other than {ALGOS} (policy {module!r})")
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except OSError as exc:
+        raise ValueError(f"cannot read {str(path)!r}: {exc}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{str(path)!r} is not valid JSON: {exc}") from None
+
+
+class _ZooLoader:
+    """A safe YAML loader that also reads the ``OrderedDict`` tag rl-zoo3 writes into ``args.yml``."""
+
+    @staticmethod
+    def load(path: Path) -> Any:
+        import yaml
+
+        class Loader(yaml.SafeLoader):
+            pass
+
+        def ordered_dict(loader: Any, node: Any) -> dict[str, Any]:
+            pairs = loader.construct_sequence(node.value[0], deep=True) if node.value else []
+            return {k: v for k, v in pairs}
+
+        def tuple_(loader: Any, node: Any) -> tuple[Any, ...]:
+            return tuple(loader.construct_sequence(node, deep=True))
+
+        Loader.add_constructor("tag:yaml.org,2002:python/object/apply:collections.OrderedDict", ordered_dict)
+        Loader.add_constructor("tag:yaml.org,2002:python/tuple", tuple_)
+        try:
+            return yaml.load(path.read_text(), Loader=Loader)  # noqa: S506 (restricted SafeLoader)
+        except OSError as exc:
+            raise ValueError(f"cannot read {str(path)!r}: {exc}") from None
+        except yaml.YAMLError as exc:
+            raise ValueError(f"{str(path)!r} is not valid YAML: {exc}") from None
+
+
+def _load_vecnormalize(path: Path, obs_dim: int) -> Any:
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    try:
+        with open(path, "rb") as f:
+            vecnorm = pickle.load(f)  # a VecNormalize without its venv: only its statistics
+    except Exception as exc:  # noqa: BLE001  (unpickling can raise almost anything)
+        raise ValueError(f"cannot unpickle {str(path)!r}: {type(exc).__name__}: {exc}") from None
+    if not isinstance(vecnorm, VecNormalize):
+        raise ValueError(f"{str(path)!r} holds a {type(vecnorm).__name__}, not a VecNormalize")
+    if vecnorm.norm_obs and np.shape(vecnorm.obs_rms.mean) != (obs_dim,):
+        raise ValueError(f"{str(path)!r} normalises {np.shape(vecnorm.obs_rms.mean)} observations, "
+                         f"the model expects ({obs_dim},)")
+    vecnorm.training = False
+    vecnorm.norm_reward = False
+    # attributes VecNormalize.__getstate__ expects, so the statistics can be saved again
+    vecnorm.venv, vecnorm.class_attributes, vecnorm.returns = None, {}, np.zeros(1)
+    return vecnorm
+
+
+def _eval_env_kwargs(env_id: str, env_kwargs: dict[str, Any], source: Path) -> dict[str, Any]:
+    """``CorridorTracking-v0`` keywords with the observation layout of a zoo run's training env."""
+    from corridor_env import ENV_ID, RANDOM_ENV_ID
+    from corridor_env.wrappers import RandomTrackingEnv
+
+    if env_id == RANDOM_ENV_ID:
+        try:
+            return RandomTrackingEnv(**env_kwargs).eval_env_kwargs()
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{str(source)!r}: env_kwargs {env_kwargs!r} do not build {env_id}: {exc}") from None
+    if env_id == ENV_ID:
+        return {k: v for k, v in env_kwargs.items() if k not in _SCENARIO_KEYS}
+    raise ValueError(f"{str(source)!r}: the model was trained on {env_id!r}, not on {RANDOM_ENV_ID!r} "
+                     f"or {ENV_ID!r}")
 
 
 class RLPolicy:
@@ -57,30 +180,120 @@ class RLPolicy:
         self.env_kwargs = dict(env_kwargs)
         self.vecnormalize = vecnormalize
         self.obs_dim = int(np.prod(model.observation_space.shape))
+        self.source: Path | None = None
         self.last_info: PolicyInfo | list[PolicyInfo] | dict[str, Any] = {}
 
     # ------------------------------------------------------------------ persistence
     @classmethod
-    def load(cls, directory: str | Path, device: str = "cpu") -> RLPolicy:
-        """Load a model directory written by :meth:`save` (``scripts/train_rl.py``)."""
-        d = Path(directory)
-        if not (d / MODEL_FILE).is_file():
-            raise ValueError(f"directory must contain {MODEL_FILE}, got {str(d)!r}")
-        algo = json.loads((d / ALGO_FILE).read_text())["algo"]
-        env_kwargs = json.loads((d / ENV_KWARGS_FILE).read_text())
-        model = _algo_class(algo).load(d / MODEL_FILE, device=device)
-        vecnorm = None
-        if (d / VECNORM_FILE).is_file():
-            with open(d / VECNORM_FILE, "rb") as f:
-                vecnorm = pickle.load(f)  # a VecNormalize without its venv: only its statistics
-            vecnorm.training = False
-            vecnorm.norm_reward = False
-            # attributes VecNormalize.__getstate__ expects, so the statistics can be saved again
-            vecnorm.venv, vecnorm.class_attributes, vecnorm.returns = None, {}, np.zeros(1)
-        return cls(model, env_kwargs, algo, vecnorm)
+    def load(cls, name_or_dir: str | Path, device: str = "cpu", which: str = "final") -> RLPolicy:
+        """Load a project model directory, an rl-zoo3 run directory or a shipped model by name.
+
+        ``which`` (zoo run directories only): ``"final"`` (``ENV_ID.zip``, default) or ``"best"``
+        (``best_model.zip``)."""
+        if which not in ("final", "best"):
+            raise ValueError(f"which must be 'final' or 'best', got {which!r}")
+        d = Path(name_or_dir)
+        if not d.is_dir() and isinstance(name_or_dir, str) and "/" not in name_or_dir \
+                and "\\" not in name_or_dir:
+            from corridor_nmpc import models_dir
+
+            shipped = models_dir() / name_or_dir
+            if not shipped.is_dir():
+                names = sorted(p.name for p in models_dir().iterdir()
+                               if p.is_dir() and ((p / MODEL_FILE).is_file() or list(p.glob("*/args.yml"))))
+                raise ValueError(f"name_or_dir {name_or_dir!r} is neither a directory nor a shipped "
+                                 f"model (shipped: {names})")
+            d = shipped
+        if not d.is_dir():
+            raise ValueError(f"name_or_dir must be a model directory, got {str(d)!r}")
+        if (d / MODEL_FILE).exists():
+            policy = cls._load_project(d, device)
+        else:
+            zoo = sorted(p.parent for p in d.glob(f"*/{ZOO_ARGS_FILE}"))
+            if not zoo:
+                raise ValueError(f"{str(d)!r} holds neither {MODEL_FILE} (project layout) nor "
+                                 f"ENV_ID/{ZOO_ARGS_FILE} (rl-zoo3 run directory)")
+            if len(zoo) > 1:
+                raise ValueError(f"{str(d)!r} holds several rl-zoo3 parameter dirs: {[p.name for p in zoo]}")
+            policy = cls._load_zoo(d, zoo[0], device, which)
+        policy.source = d
+        return policy
+
+    @classmethod
+    def _load_project(cls, d: Path, device: str) -> RLPolicy:
+        for name in (ALGO_FILE, ENV_KWARGS_FILE):
+            if not (d / name).is_file():
+                raise ValueError(f"model directory {str(d)!r} lacks {name}")
+        record = _read_json(d / ALGO_FILE)
+        algo = record.get("algo") if isinstance(record, dict) else None
+        if algo not in ALGOS:
+            raise ValueError(f"{str(d / ALGO_FILE)!r} must hold {{\"algo\": one of {ALGOS}}}, got {record!r}")
+        env_kwargs = _read_json(d / ENV_KWARGS_FILE)
+        if not isinstance(env_kwargs, dict):
+            raise ValueError(f"{str(d / ENV_KWARGS_FILE)!r} must hold a JSON object, got {env_kwargs!r}")
+        vec = d / VECNORM_FILE
+        return cls._build(d / MODEL_FILE, algo, env_kwargs, vec if vec.exists() else None, device)
+
+    @classmethod
+    def _load_zoo(cls, d: Path, params: Path, device: str, which: str) -> RLPolicy:
+        args = _ZooLoader.load(params / ZOO_ARGS_FILE)
+        if not isinstance(args, dict) or not isinstance(args.get("algo"), str) \
+                or not isinstance(args.get("env"), str):
+            raise ValueError(f"{str(params / ZOO_ARGS_FILE)!r} must be rl-zoo3 arguments with 'algo' and 'env'")
+        algo, env_id = args["algo"], args["env"]
+        if algo not in ALGOS:
+            raise ValueError(f"{str(params / ZOO_ARGS_FILE)!r}: algo {algo!r} is not one of {ALGOS}")
+        config_path = params / ZOO_CONFIG_FILE
+        config = _ZooLoader.load(config_path) if config_path.exists() else {}
+        if not isinstance(config, dict):
+            raise ValueError(f"{str(config_path)!r} must hold a mapping of hyperparameters")
+        config = {k: v for k, v in (config.items() if not isinstance(config, list) else config)}
+        for key in _UNSUPPORTED_ZOO_KEYS:
+            if config.get(key):
+                raise ValueError(f"{str(config_path)!r}: {key} is not supported by RLPolicy")
+        wrapper = config.get("env_wrapper")
+        wrappers = wrapper if isinstance(wrapper, list) else [wrapper] if wrapper else []
+        for w in wrappers:
+            name = w if isinstance(w, str) else next(iter(w)) if isinstance(w, dict) else repr(w)
+            if name not in _REWARD_ONLY_WRAPPERS:
+                raise ValueError(f"{str(config_path)!r}: env_wrapper {name!r} may change the observation; "
+                                 f"only {_REWARD_ONLY_WRAPPERS} are supported")
+        env_kwargs = _eval_env_kwargs(env_id, dict(args.get("env_kwargs") or {}), params / ZOO_ARGS_FILE)
+        model_path = d / (f"{env_id}.zip" if which == "final" else "best_model.zip")
+        vec = params / VECNORM_FILE
+        if which == "best" and (params / BEST_VECNORM_FILE).exists():
+            vec = params / BEST_VECNORM_FILE
+        normalize = config.get("normalize", False)
+        if normalize and not vec.exists():
+            raise ValueError(f"{str(config_path)!r} says normalize but {str(vec)!r} is missing")
+        return cls._build(model_path, algo, env_kwargs, vec if vec.exists() else None, device)
+
+    @classmethod
+    def _build(cls, model_path: Path, algo: str, env_kwargs: dict[str, Any], vec: Path | None,
+               device: str) -> RLPolicy:
+        if not model_path.is_file():
+            raise ValueError(f"model file {str(model_path)!r} is missing")
+        found = zip_algo(model_path)
+        if found != algo:
+            raise ValueError(f"{str(model_path)!r} was saved by {found}, but its directory says {algo}")
+        try:
+            model = _algo_class(algo).load(model_path, device=device)
+        except Exception as exc:  # noqa: BLE001  (SB3 load errors are of many types)
+            raise ValueError(f"cannot load {str(model_path)!r} as {algo}: {type(exc).__name__}: {exc}") from None
+        obs_dim = int(np.prod(model.observation_space.shape))
+        vecnorm = _load_vecnormalize(vec, obs_dim) if vec is not None else None
+        policy = cls(model, env_kwargs, algo, vecnorm)
+        try:
+            expected = policy.make_env().observation_space.shape
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"env kwargs {env_kwargs!r} of {str(model_path)!r} do not build an env: {exc}") from None
+        if expected != model.observation_space.shape:
+            raise ValueError(f"{str(model_path)!r} expects observations {model.observation_space.shape}, "
+                             f"its env kwargs {env_kwargs!r} give {expected}")
+        return policy
 
     def save(self, directory: str | Path) -> Path:
-        """Write ``model.zip``, ``env_kwargs.json``, ``algo.json`` and ``vecnormalize.pkl``."""
+        """Write the project layout: ``model.zip``, ``env_kwargs.json``, ``algo.json``, ``vecnormalize.pkl``."""
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
         self.model.save(d / MODEL_FILE)

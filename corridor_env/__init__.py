@@ -1,7 +1,9 @@
 """corridor_env: the corridor-tracking Gymnasium environment of corridor-nmpc.
 
-``import corridor_env`` registers ``CorridorTracking-v0``; ``gym.make("corridor_env:CorridorTracking-v0")``
-reaches it without a prior import.
+``import corridor_env`` registers ``CorridorTracking-v0`` (the scenarios) and
+``CorridorTrackingRandom-v0`` (the RL training distribution, :mod:`corridor_env.wrappers`);
+``gym.make("corridor_env:CorridorTracking-v0")`` reaches them without a prior import, and rl-zoo3 with
+``--gym-packages corridor_env``.
 """
 
 from gymnasium.envs.registration import WrapperSpec, register, registry
@@ -23,12 +25,15 @@ from corridor_env.scenarios import MULTI_IC_PAIRS, MULTI_IC_STUDIES, SCENARIOS, 
 from corridor_nmpc import __version__  # one version for the three packages
 
 ENV_ID = "CorridorTracking-v0"
+RANDOM_ENV_ID = "CorridorTrackingRandom-v0"
 
 if ENV_ID not in registry:
     # ResetArgumentCheck (outermost) rejects bad reset arguments before gymnasium's env checker sees
     # them: see its docstring for the checker's failure it prevents.
     register(id=ENV_ID, entry_point="corridor_env.env:CorridorTrackingEnv", additional_wrappers=(
         WrapperSpec("ResetArgumentCheck", "corridor_env.env:ResetArgumentCheck", {}),))
+if RANDOM_ENV_ID not in registry:
+    register(id=RANDOM_ENV_ID, entry_point="corridor_env.wrappers:RandomTrackingEnv")
 
 __all__ = [
     "__version__",
@@ -37,6 +42,7 @@ __all__ = [
     "MULTI_IC_PAIRS",
     "MULTI_IC_STUDIES",
     "PARAMETER_SETS",
+    "RANDOM_ENV_ID",
     "SCENARIOS",
     "SIMULATION",
     "VARIANTS",

@@ -1,23 +1,43 @@
-"""Training-distribution wrappers for RL on ``CorridorTracking-v0``.
+"""The RL training distribution ``CorridorTrackingRandom-v0`` and the training reward.
 
-:class:`RandomTrackingEnv` draws a new reference path and new initial errors every episode (seeded by
-the env's ``np_random``), so a policy is not fitted to one scenario:
+:class:`RandomTrackingEnv` (registered as ``CorridorTrackingRandom-v0``) draws a new reference
+path and new initial errors every episode from the env's seeded ``np_random``, so a policy is not
+fitted to one scenario. The distribution (defaults):
 
-* lines (probability ``1 - p_circle``): angle uniform in ``line_angle``, speed uniform in ``line_speed``;
-* circles: radius uniform in ``circle_radius``, speed ``R |omega|`` uniform in ``circle_speed``,
-  direction (sign of ``angular_rate``) drawn with probability 1/2 each, start phase uniform in
-  ``[-pi, pi)``;
-* initial errors uniform in ``±initial_error_range = (m, rad)``.
+* lines (probability ``1 - p_circle`` = 0.5): heading angle uniform in ``line_angle`` = [-pi, pi),
+  speed uniform in ``line_speed`` = 0.1-2.0 m/s (the test speeds 0.5 and 1.5 m/s are inside, not
+  at an edge);
+* circles: radius uniform in ``circle_radius`` = 1-5 m, speed ``R |omega|`` uniform in
+  ``circle_speed`` = 0.1-1.0 m/s, direction (sign of ``angular_rate``) with probability 1/2 each,
+  start phase uniform in [-pi, pi);
+* initial errors uniform in ``±initial_error_range`` = ±0.10 m, ±0.10 rad;
+* episodes of ``n_samples`` = 631 samples (31.5 s, as the paper's simulation scenarios).
 
 The paper's simulation parameter set (weights, ±50 N·m) is used throughout; the hardware
-scenarios (±5 N·m) are outside this distribution.
+scenarios (±5 N·m) and the curving aisles are outside this distribution.
 
-:class:`LogCostReward` replaces the reward by ``-log(1 + stage_cost)``, a monotone compression of
-the env's stage cost (the same cost, so the same ordering of outcomes). The raw stage cost spans
-about ten decades (≈0.1 on the path, ≈3·10³ at the wall, >10⁸ metres away, because of the cubic
-slack term), which wrecks reward normalisation and critic targets; its logarithm stays within
-about 0-20 per step. Training only: evaluation uses the env's own reward and the metrics of
-docs/formulation.md §6.
+Rewards (``reward=``):
+
+* ``"log_cost"`` (default, for training): ``-log(1 + stage_cost)``, a monotone compression of the
+  env's stage cost (the same cost, so the same ordering of outcomes). The raw stage cost spans about
+  ten decades (≈0.1 on the path, ≈3·10³ at the wall, >10⁸ metres away, because of the cubic slack
+  term), which wrecks reward normalisation and critic targets; its logarithm stays within about
+  0-20 per step.
+* ``"env"``: the env's own reward ``-reward_scale * stage_cost``.
+
+Observation defaults for RL: ``obs_frame="robot"`` (heading as cos/sin, preview rotated into the
+body frame, torques divided by the limit: no angle wrap and no dependence on the global pose) and
+``horizon=10`` (0.5 s of preview); any :class:`~corridor_env.env.CorridorTrackingEnv` keyword
+(except the drawn ones) goes through ``**env_kwargs``.
+
+Validation (``validation_episodes=N > 0``): instead of fresh draws, episode ``i`` replays draw
+``i mod N`` of a separate generator seeded with ``(validation_seed, i mod N)``; ``reset(options=
+{"validation_index": i})`` picks one directly. These are random paths of the same distribution,
+not the test scenarios (``nominal_*``, ``recovery_*``, the multi-IC studies and the curving aisles),
+so model selection during training never sees a test scenario.
+
+Evaluation uses ``CorridorTracking-v0`` with the env's own reward and the metrics of
+``corridor_env.metrics`` (see :meth:`RandomTrackingEnv.eval_env_kwargs`).
 """
 
 from __future__ import annotations
@@ -29,6 +49,17 @@ import gymnasium as gym
 import numpy as np
 
 from corridor_env.env import CorridorTrackingEnv
+from corridor_env.params import is_integer
+
+#: Registered id of the training distribution.
+RANDOM_ENV_ID = "CorridorTrackingRandom-v0"
+REWARDS = ("log_cost", "env")
+#: Default seed of the validation draws (a generator separate from the training stream).
+VALIDATION_SEED = 20_260_000
+#: Keywords of the inner env that are training-only (not part of the evaluation env).
+_TRAINING_ONLY = ("n_samples",)
+_DRAWN = ("scenario", "path", "initial_error_range", "speed", "angle", "radius", "angular_rate",
+          "phase", "initial_lateral_error", "initial_heading_error")
 
 
 def _interval(name: str, value: tuple[float, float], positive: bool = False) -> tuple[float, float]:
@@ -42,11 +73,17 @@ def _interval(name: str, value: tuple[float, float], positive: bool = False) -> 
     return lo, hi
 
 
+def log_cost_reward(stage_cost: float) -> float:
+    """The training reward ``-log(1 + stage_cost)`` (see the module docstring)."""
+    return -math.log1p(max(float(stage_cost), 0.0))
+
+
 class RandomTrackingEnv(gym.Env):
     """``CorridorTracking-v0`` on a path and initial errors drawn anew every episode.
 
-    ``env_kwargs`` go to every inner :class:`CorridorTrackingEnv` (``horizon``, ``obs_frame``,
-    ``n_samples``, ...); path parameters and ``scenario`` are set by the draw.
+    See the module docstring for the distribution, the rewards and the validation mode.
+    ``env_kwargs`` go to every inner :class:`CorridorTrackingEnv` (``n_samples``,
+    ``heading_reference``, robot parameters, ...); path parameters and the scenario are drawn.
     """
 
     metadata = {"render_modes": []}
@@ -56,31 +93,69 @@ class RandomTrackingEnv(gym.Env):
         *,
         p_circle: float = 0.5,
         line_angle: tuple[float, float] = (-math.pi, math.pi),
-        line_speed: tuple[float, float] = (0.2, 1.5),
+        line_speed: tuple[float, float] = (0.1, 2.0),
         circle_radius: tuple[float, float] = (1.0, 5.0),
-        circle_speed: tuple[float, float] = (0.2, 1.0),
+        circle_speed: tuple[float, float] = (0.1, 1.0),
         initial_error_range: tuple[float, float] = (0.10, 0.10),
+        reward: str = "log_cost",
+        horizon: int = 10,
+        obs_frame: str = "robot",
+        n_samples: int = 631,
+        validation_episodes: int = 0,
+        validation_seed: int = VALIDATION_SEED,
         **env_kwargs: Any,
     ) -> None:
-        if not 0.0 <= float(p_circle) <= 1.0:
+        try:
+            p = float(p_circle)
+        except (TypeError, ValueError):
+            raise ValueError(f"p_circle must be a number in [0, 1], got {p_circle!r}") from None
+        if not 0.0 <= p <= 1.0:
             raise ValueError(f"p_circle must be in [0, 1], got {p_circle!r}")
-        for key in ("scenario", "path", "initial_error_range"):
+        for key in _DRAWN:
             if key in env_kwargs:
-                raise ValueError(f"{key} is drawn by RandomTrackingEnv and must not be in env_kwargs")
-        self.p_circle = float(p_circle)
+                raise ValueError(f"{key} is drawn by RandomTrackingEnv and must not be given")
+        if reward not in REWARDS:
+            raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
+        if not is_integer(validation_episodes) or validation_episodes < 0:
+            raise ValueError(f"validation_episodes must be a non-negative integer, got {validation_episodes!r}")
+        if not is_integer(validation_seed) or validation_seed < 0:
+            raise ValueError(f"validation_seed must be a non-negative integer, got {validation_seed!r}")
+        self.p_circle = p
         self.line_angle = _interval("line_angle", line_angle)
         self.line_speed = _interval("line_speed", line_speed, positive=True)
         self.circle_radius = _interval("circle_radius", circle_radius, positive=True)
         self.circle_speed = _interval("circle_speed", circle_speed, positive=True)
         lat, psi = _interval("initial_error_range", initial_error_range)
-        if lat < 0.0:
+        if lat < 0.0 or psi < 0.0:
             raise ValueError(f"initial_error_range must be non-negative, got {initial_error_range!r}")
         self.initial_error_range = (lat, psi)
-        self.env_kwargs = dict(env_kwargs)
+        self.reward = reward
+        self.validation_episodes = int(validation_episodes)
+        self.validation_seed = int(validation_seed)
+        self.env_kwargs: dict[str, Any] = {"horizon": horizon, "obs_frame": obs_frame,
+                                           "n_samples": n_samples, **env_kwargs}
+        self._log_cost = reward == "log_cost"
+        self._episode = 0
+        # builds (and so validates) one inner env with the given keywords
         self.inner: CorridorTrackingEnv = self._build(self._draw_config(np.random.default_rng(0)))
         self.observation_space = self.inner.observation_space
         self.action_space = self.inner.action_space
         self.last_config: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------ configuration
+    def config(self) -> dict[str, Any]:
+        """The constructor keywords of this env (JSON-friendly), e.g. to build a validation copy."""
+        return {"p_circle": self.p_circle, "line_angle": list(self.line_angle),
+                "line_speed": list(self.line_speed), "circle_radius": list(self.circle_radius),
+                "circle_speed": list(self.circle_speed),
+                "initial_error_range": list(self.initial_error_range), "reward": self.reward,
+                "validation_episodes": self.validation_episodes,
+                "validation_seed": self.validation_seed, **self.env_kwargs}
+
+    def eval_env_kwargs(self) -> dict[str, Any]:
+        """Keywords for ``CorridorTracking-v0`` with this env's observation layout and robot
+        (the training-only ``n_samples`` left out: evaluation uses the scenario's length)."""
+        return {k: v for k, v in self.env_kwargs.items() if k not in _TRAINING_ONLY}
 
     def _draw_config(self, rng: np.random.Generator) -> dict[str, Any]:
         if rng.uniform() < self.p_circle:
@@ -95,17 +170,37 @@ class RandomTrackingEnv(gym.Env):
     def _build(self, config: dict[str, Any]) -> CorridorTrackingEnv:
         return CorridorTrackingEnv(**config, initial_error_range=self.initial_error_range, **self.env_kwargs)
 
+    # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
+        """New draw (training) or the next / the ``options["validation_index"]``-th validation draw;
+        other ``options`` go to the inner env."""
         super().reset(seed=seed)
-        self.last_config = self._draw_config(self.np_random)
+        options = dict(options or {})
+        index = options.pop("validation_index", None)
+        if index is not None and (not is_integer(index) or index < 0 or self.validation_episodes == 0):
+            raise ValueError("validation_index must be a non-negative integer and needs "
+                             f"validation_episodes > 0, got {index!r}")
+        if self.validation_episodes > 0:
+            i = (self._episode if index is None else int(index)) % self.validation_episodes
+            rng = np.random.default_rng([self.validation_seed, i])
+            info_extra = {"validation_index": i}
+        else:
+            rng = self.np_random
+            info_extra = {}
+        self._episode += 1
+        self.last_config = self._draw_config(rng)
         self.inner = self._build(self.last_config)
-        obs, info = self.inner.reset(seed=int(self.np_random.integers(2**31 - 1)), options=options)
+        obs, info = self.inner.reset(seed=int(rng.integers(2**31 - 1)), options=options or None)
         info["path_config"] = dict(self.last_config)
+        info.update(info_extra)
         return obs, info
 
     def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
-        return self.inner.step(action)
+        obs, reward, terminated, truncated, info = self.inner.step(action)
+        if self._log_cost:
+            reward = log_cost_reward(info["stage_cost"])
+        return obs, reward, terminated, truncated, info
 
     @property
     def params(self) -> Any:
@@ -114,8 +209,9 @@ class RandomTrackingEnv(gym.Env):
 
 
 class LogCostReward(gym.Wrapper):
-    """Reward ``-log(1 + stage_cost)`` from ``info["stage_cost"]`` (see the module docstring)."""
+    """Reward ``-log(1 + stage_cost)`` from ``info["stage_cost"]`` on any corridor env (the same
+    reward as ``RandomTrackingEnv(reward="log_cost")``)."""
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, _, terminated, truncated, info = self.env.step(action)
-        return obs, -math.log1p(max(float(info["stage_cost"]), 0.0)), terminated, truncated, info
+        return obs, log_cost_reward(info["stage_cost"]), terminated, truncated, info

@@ -1,0 +1,337 @@
+"""RL training through rl-zoo3: the project's algorithm registration, callbacks and curves.
+
+rl-zoo3 is the training path (hyperparameter files ``models/hyperparams/{ppo,sac,ppo_lagrangian}.yml``
+keyed by ``CorridorTrackingRandom-v0``). This module adds only what the zoo lacks:
+
+* :func:`register_algos`: ``ppo_lagrangian`` (:class:`corridor_nmpc.ppo_lagrangian.PPOLagrangian`)
+  in the zoo's ``ALGOS``; :func:`main` (``python -m corridor_nmpc.training ...``, the arguments of
+  ``python -m rl_zoo3.train``) registers it, then runs the zoo's ``train``;
+* :class:`ValidationCallback` (named in the hyperparameter files' ``callback:``): every
+  ``eval_freq`` steps the deterministic policy runs the fixed validation draws of the training
+  distribution (``validation_episodes`` random paths from a separate seed, never a test scenario)
+  and the project's metrics are computed; it writes ``curve.csv``, ``evaluations.npz`` (SB3's
+  format) and, on a new best validation score, ``best_model.zip`` and ``ENV_ID/best_vecnormalize.pkl``
+  into the zoo's run directory; it also logs the training episodes' return and cost;
+* :class:`WallClockLimit`: stops training after ``max_minutes`` of wall time (shared machine);
+* :func:`plot_curves`: one figure per run (return, cost, validation latP95 against steps and
+  wall time), ``python -m corridor_nmpc.training plot RUN_DIR``.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import sys
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+logger = logging.getLogger(__name__)
+
+#: Algorithms this module adds to rl-zoo3's ``ALGOS``.
+EXTRA_ALGOS = ("ppo_lagrangian",)
+CURVE_FILE = "curve.csv"
+CURVE_FIGURE = "curve.png"
+BEST_VECNORM_FILE = "best_vecnormalize.pkl"
+
+
+def register_algos() -> None:
+    """Add ``ppo_lagrangian`` to rl-zoo3's algorithm table (idempotent)."""
+    from rl_zoo3.utils import ALGOS
+
+    from corridor_nmpc.ppo_lagrangian import PPOLagrangian
+
+    ALGOS.setdefault("ppo_lagrangian", PPOLagrangian)
+
+
+def hyperparams_dir() -> Path:
+    """Directory of the shipped rl-zoo3 hyperparameter files."""
+    from corridor_nmpc import models_dir
+
+    return models_dir() / "hyperparams"
+
+
+# ---------------------------------------------------------------------------------------- callbacks
+class WallClockLimit(BaseCallback):
+    """Stop training after ``max_minutes`` of wall time, counted from the start of ``learn``."""
+
+    def __init__(self, max_minutes: float, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if isinstance(max_minutes, bool) or not isinstance(max_minutes, (int, float)) \
+                or not math.isfinite(max_minutes) or max_minutes <= 0:
+            raise ValueError(f"max_minutes must be a positive number, got {max_minutes!r}")
+        self.max_minutes = float(max_minutes)
+        self._t0 = 0.0
+
+    def _on_training_start(self) -> None:
+        self._t0 = time.time()
+
+    def _on_step(self) -> bool:
+        if time.time() - self._t0 < 60.0 * self.max_minutes:
+            return True
+        logger.info("wall-clock limit of %.1f min reached at %d steps", self.max_minutes,
+                    self.num_timesteps)
+        return False
+
+
+def _run_dir(venv: Any) -> Path | None:
+    """The zoo's run directory: where the training env's ``Monitor`` writes (DummyVecEnv only)."""
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
+
+    node = venv
+    while isinstance(node, VecEnvWrapper):
+        node = node.venv
+    if not isinstance(node, DummyVecEnv):
+        return None
+    env = node.envs[0]
+    while env is not None:
+        if isinstance(env, Monitor) and getattr(env, "results_writer", None) is not None:
+            return Path(env.results_writer.file_handler.name).parent
+        env = getattr(env, "env", None)
+    return None
+
+
+def validation_score(rows: list[dict[str, float]]) -> tuple[float, float]:
+    """Sort key of one validation run (lower is better): centre collisions first, then the mean
+    latP95 (the evaluation targets, measured on validation paths only)."""
+    return (float(np.mean([r["collision_pct"] for r in rows])),
+            float(np.mean([r["latP95"] for r in rows])))
+
+
+class ValidationCallback(BaseCallback):
+    """Validation on fixed draws of the training distribution, curves and best-model saving.
+
+    :param eval_freq: timesteps between validations (total over all training envs).
+    :param n_episodes: number of validation draws (``validation_episodes`` of the validation env).
+    :param validation_seed: seed of the validation draws (default: the env's ``VALIDATION_SEED``).
+    :param log_dir: output directory; default the zoo's run directory (found from the ``Monitor``).
+    """
+
+    def __init__(self, eval_freq: int = 25_000, n_episodes: int = 10, validation_seed: int | None = None,
+                 log_dir: str | None = None, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        for name, value in (("eval_freq", eval_freq), ("n_episodes", n_episodes)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        self.eval_freq = eval_freq
+        self.n_episodes = n_episodes
+        self.validation_seed = validation_seed
+        self.log_dir = Path(log_dir) if log_dir is not None else None
+        self.rows: list[dict[str, Any]] = []
+        self.best: tuple[float, float] | None = None
+        self._next = eval_freq
+        self._t0 = 0.0
+        self._ep_cost: np.ndarray = np.zeros(1)
+        self._train_returns: deque[float] = deque(maxlen=50)
+        self._train_costs: deque[float] = deque(maxlen=50)
+        self._evals: dict[str, list[Any]] = {"timesteps": [], "results": [], "ep_lengths": []}
+        self._env: Any = None
+        self._env_kwargs: dict[str, Any] = {}
+        self._env_id = "CorridorTrackingRandom-v0"
+
+    def _on_training_start(self) -> None:
+        from corridor_env.wrappers import RandomTrackingEnv
+
+        self._t0 = time.time()
+        self._ep_cost = np.zeros(self.training_env.num_envs)
+        config = self.training_env.env_method("config", indices=[0])[0]
+        config["validation_episodes"] = self.n_episodes
+        if self.validation_seed is not None:
+            config["validation_seed"] = self.validation_seed
+        self._env = RandomTrackingEnv(**config)
+        self._env_kwargs = self._env.eval_env_kwargs()
+        spec = self.training_env.get_attr("spec", indices=[0])[0]
+        if spec is not None:
+            self._env_id = spec.id
+        if self.log_dir is None:
+            self.log_dir = _run_dir(self.training_env) or Path(self.logger.get_dir() or ".")
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self._next = self.eval_freq
+
+    def _on_step(self) -> bool:
+        infos = self.locals.get("infos", [])
+        dones = self.locals.get("dones", np.zeros(len(infos), dtype=bool))
+        for j, info in enumerate(infos):
+            self._ep_cost[j] += float(info.get("cost", 0.0))
+            if dones[j]:
+                if "episode" in info:
+                    self._train_returns.append(float(info["episode"]["r"]))
+                self._train_costs.append(float(self._ep_cost[j]))
+                self._ep_cost[j] = 0.0
+        if self.num_timesteps >= self._next:
+            self._next += self.eval_freq
+            self.validate()
+        return True
+
+    def _on_training_end(self) -> None:
+        if not self.rows or self.rows[-1]["timesteps"] != self.num_timesteps:
+            self.validate()
+
+    def validate(self) -> dict[str, Any]:
+        """Run the validation episodes now; append one row to ``curve.csv``."""
+        from controllers.rl import RLPolicy
+        from corridor_env.runner import run_episode
+
+        vecnorm = self.model.get_vec_normalize_env()
+        algo = _algo_name(self.model)
+        policy = RLPolicy(self.model, self._env_kwargs, algo, vecnorm)
+        episodes, returns, lengths, costs = [], [], [], []
+        for i in range(self.n_episodes):
+            result = run_episode(self._env, policy, options={"validation_index": i})
+            episodes.append(result.metrics)
+            returns.append(float(result.log.reward.sum()))
+            lengths.append(len(result.log.reward))
+            costs.append(float(np.count_nonzero(np.abs(result.log.e_lat[1:]) > self._env.params.d_safe)))
+        score = validation_score(episodes)
+        row = {
+            "timesteps": int(self.num_timesteps), "wall_s": round(time.time() - self._t0, 1),
+            "train_return": float(np.mean(self._train_returns)) if self._train_returns else math.nan,
+            "train_cost": float(np.mean(self._train_costs)) if self._train_costs else math.nan,
+            "val_return": float(np.mean(returns)), "val_cost": float(np.mean(costs)),
+            "val_latP95_mean": float(np.mean([m["latP95"] for m in episodes])),
+            "val_latP95_max": float(np.max([m["latP95"] for m in episodes])),
+            "val_viol_pct": float(np.mean([m["viol_pct"] for m in episodes])),
+            "val_collision_pct": float(np.mean([m["collision_pct"] for m in episodes])),
+            "val_body_collision_pct": float(np.mean([m["body_collision_pct"] for m in episodes])),
+            "lagrange": float(getattr(self.model, "lagrange", math.nan)),
+        }
+        self.rows.append(row)
+        for key, value in row.items():
+            if key.startswith(("val_", "train_")):
+                self.logger.record(f"validation/{key}" if key.startswith("val_") else f"rollout/{key}",
+                                   value)
+        assert self.log_dir is not None
+        write_csv(self.log_dir / CURVE_FILE, self.rows)
+        self._evals["timesteps"].append(row["timesteps"])
+        self._evals["results"].append(returns)
+        self._evals["ep_lengths"].append(lengths)
+        np.savez(self.log_dir / "evaluations.npz", **{k: np.array(v) for k, v in self._evals.items()})
+        if self.best is None or score < self.best:
+            self.best = score
+            self.model.save(self.log_dir / "best_model.zip")
+            if vecnorm is not None:
+                params_dir = self.log_dir / self._env_id
+                params_dir.mkdir(exist_ok=True)
+                vecnorm.save(str(params_dir / BEST_VECNORM_FILE))
+            row["best"] = True
+        if self.verbose:
+            logger.info("validation at %d steps: %s", self.num_timesteps, row)
+        return row
+
+
+def _algo_name(model: Any) -> str:
+    from corridor_nmpc.ppo_lagrangian import PPOLagrangian
+
+    if isinstance(model, PPOLagrangian):
+        return "ppo_lagrangian"
+    return type(model).__name__.lower()
+
+
+# ---------------------------------------------------------------------------------------- curves
+def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    """Write ``rows`` (dicts with the keys of the first row) to ``path``."""
+    keys = [k for k in rows[0] if k != "best"]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+
+
+def read_curve(path: str | Path) -> dict[str, np.ndarray]:
+    """Columns of a ``curve.csv`` as float arrays (ValueError naming the file if unreadable)."""
+    p = Path(path)
+    try:
+        with open(p) as f:
+            rows = list(csv.DictReader(f))
+    except OSError as exc:
+        raise ValueError(f"cannot read curve file {str(p)!r}: {exc}") from None
+    if not rows:
+        raise ValueError(f"curve file {str(p)!r} has no rows")
+    try:
+        return {k: np.array([float(r[k]) if r[k] not in ("", "None") else math.nan for r in rows])
+                for k in rows[0]}
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"curve file {str(p)!r} has a non-numeric entry: {exc}") from None
+
+
+def plot_curves(run_dir: str | Path, title: str | None = None, out: str | Path | None = None) -> Path:
+    """Figure of one run's ``curve.csv``: training return, episode cost (and the multiplier, if any)
+    and validation latP95, against timesteps (top) and wall time (bottom). Returns the PNG path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    d = Path(run_dir)
+    c = read_curve(d / CURVE_FILE)
+    out_path = Path(out) if out is not None else d / CURVE_FIGURE
+    fig, axes = plt.subplots(2, 3, figsize=(14, 7))
+    for row, (xkey, xlabel) in enumerate((("timesteps", "timesteps"), ("wall_s", "wall time [min]"))):
+        x = c[xkey] / (60.0 if xkey == "wall_s" else 1.0)
+        ax = axes[row, 0]
+        ax.plot(x, c["train_return"], label="training episodes (mean of last 50)")
+        ax.plot(x, c["val_return"], label="validation draws")
+        ax.set_ylabel("episode return  -Σ log(1+cost)")
+        ax = axes[row, 1]
+        ax.plot(x, c["train_cost"], label="training episodes")
+        ax.plot(x, c["val_cost"], label="validation draws")
+        ax.set_ylabel("episode cost (samples outside ±d_safe)")
+        if np.isfinite(c["lagrange"]).any():
+            twin = ax.twinx()
+            twin.plot(x, c["lagrange"], color="k", ls=":", label="λ")
+            twin.set_ylabel("Lagrange multiplier λ")
+            twin.legend(loc="upper center", fontsize=7)
+        ax = axes[row, 2]
+        ax.plot(x, c["val_latP95_mean"], label="validation mean")
+        ax.plot(x, c["val_latP95_max"], label="validation max", alpha=0.6)
+        ax.axhline(0.05, color="k", ls="--", lw=0.8, label="d_safe")
+        ax.set_ylabel("latP95 [m]")
+        ax.set_yscale("log")
+        for ax in axes[row]:
+            ax.set_xlabel(xlabel)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+    fig.suptitle(title or f"{d.parent.name} on {d.name}")
+    fig.tight_layout()
+    fig.savefig(out_path, dpi=100)
+    plt.close(fig)
+    return out_path
+
+
+# ---------------------------------------------------------------------------------------- entry point
+def main(argv: list[str] | None = None) -> int:
+    """``python -m rl_zoo3.train`` with ``ppo_lagrangian`` registered; ``plot RUN_DIR [TITLE]``
+    redraws a run's curve figure. ``--gym-packages corridor_env`` is added when missing, and
+    ``--conf-file`` defaults to the shipped ``hyperparams/ALGO.yml``."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if args and args[0] == "plot":
+        if len(args) not in (2, 3):
+            raise ValueError("usage: plot RUN_DIR [TITLE]")
+        logger.info("wrote %s", plot_curves(args[1], *args[2:]))
+        return 0
+    register_algos()
+    if "--gym-packages" not in args:
+        args += ["--gym-packages", "corridor_env"]
+    if not {"--conf-file", "-conf", "--conf"} & set(args):
+        algo = args[args.index("--algo") + 1] if "--algo" in args[:-1] else "ppo"
+        args += ["--conf-file", str(hyperparams_dir() / f"{algo}.yml")]
+    from rl_zoo3.train import train
+
+    old = sys.argv
+    sys.argv = ["rl_zoo3.train", *args]
+    try:
+        train()
+    finally:
+        sys.argv = old
+    return 0
+
+
+if __name__ == "__main__":
+    logging.basicConfig(level=logging.INFO)
+    raise SystemExit(main())
