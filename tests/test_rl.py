@@ -1,55 +1,263 @@
-"""RL baselines: training smoke runs, RLPolicy save/load, one runner and evaluate_policy for all."""
+"""RL baselines: the training env id, rl-zoo3 training smoke runs, RLPolicy loading (project and zoo
+layouts, corrupt directories), one runner and evaluate_policy for all controllers."""
 
 import json
-import sys
+import pickle
+import shutil
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
+import yaml
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
-import corridor_env  # noqa: F401
+import corridor_env
 from controllers import KanayamaPolicy, NMPCPolicy, RLPolicy
+from controllers.rl import zip_algo
 from corridor_env.metrics import METRIC_KEYS
 from corridor_env.runner import run_episode
 from corridor_env.wrappers import LogCostReward, RandomTrackingEnv
+from corridor_nmpc import training
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
-import train_rl  # noqa: E402
+ENV_ID = corridor_env.RANDOM_ENV_ID
+REPO = Path(__file__).resolve().parents[1]
+HYPERPARAMS = REPO / "models" / "hyperparams"
+
+
+def _tiny_conf(algo: str, out: Path) -> Path:
+    """The shipped hyperparameter file of ``algo``, shrunk to a few hundred steps."""
+    conf = yaml.safe_load((HYPERPARAMS / f"{algo}.yml").read_text())
+    entry = conf[ENV_ID]
+    entry["n_timesteps"] = 256
+    if algo == "sac":
+        entry.update(learning_starts=64, batch_size=32, buffer_size=1000)
+    else:
+        entry.update(n_steps=64, batch_size=32, n_epochs=1)
+    entry["callback"] = [{"corridor_nmpc.training.ValidationCallback": {"eval_freq": 128, "n_episodes": 2}},
+                         {"corridor_nmpc.training.WallClockLimit": {"max_minutes": 10}}]
+    path = out / f"{algo}.yml"
+    path.write_text(yaml.safe_dump(conf))
+    return path
+
+
+def _zoo_train(algo: str, out: Path) -> Path:
+    conf = _tiny_conf(algo, out)
+    assert training.main(["--algo", algo, "--env", ENV_ID, "--conf-file", str(conf), "--seed", "0",
+                          "--eval-freq", "-1", "--num-threads", "1", "--device", "cpu", "-f", str(out / "logs"),
+                          "--env-kwargs", "horizon:5", "n_samples:40", "--verbose", "0"]) == 0
+    runs = sorted((out / "logs" / algo).glob(f"{ENV_ID}_*"))
+    assert len(runs) == 1
+    return runs[0]
 
 
 @pytest.fixture(scope="module")
-def ppo_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("ppo")
-    assert train_rl.main(["--algo", "ppo", "--timesteps", "256", "--out", str(out), "--n-envs", "2",
-                          "--eval-freq", "256", "--no-progress", "--hp", "n_steps=64",
-                          "--horizon", "5", "--n-samples", "40"]) == 0
-    return out
+def ppo_run(tmp_path_factory):
+    return _zoo_train("ppo", tmp_path_factory.mktemp("zoo_ppo"))
 
 
-def test_ppo_smoke_training_writes_everything(ppo_dir):
-    for name in ("model.zip", "vecnormalize.pkl", "env_kwargs.json", "algo.json", "hyperparams.json",
-                 "curve.csv", "curve.png"):
-        assert (ppo_dir / name).is_file(), name
-    record = json.loads((ppo_dir / "hyperparams.json").read_text())
-    assert record["algo"] == "ppo" and record["timesteps_done"] >= 256
-    assert record["hyperparams"]["model"]["n_steps"] == 64
-    assert record["env_kwargs"] == {"horizon": 5, "obs_frame": "robot"}
-    assert "--timesteps 256" in record["command"]
+@pytest.fixture(scope="module")
+def ppo_dir(ppo_run, tmp_path_factory):
+    """The zoo run re-saved in the project layout."""
+    return RLPolicy.load(ppo_run).save(tmp_path_factory.mktemp("ppo_project") / "ppo")
 
 
-def test_sac_smoke_training(tmp_path):
-    assert train_rl.main(["--algo", "sac", "--timesteps", "300", "--out", str(tmp_path), "--vec-env", "dummy",
-                          "--eval-freq", "300", "--no-progress", "--hp", "learning_starts=100",
-                          "--hp", "batch_size=32", "--horizon", "5", "--n-samples", "40"]) == 0
-    pol = RLPolicy.load(tmp_path)
-    assert pol.algo == "sac" and pol.vecnormalize is not None
-    rows = (tmp_path / "curve.csv").read_text().splitlines()
-    assert len(rows) >= 2 and rows[0].startswith("timesteps,")
+# ------------------------------------------------------------------ the training env id
+def test_random_env_is_registered_with_training_defaults():
+    env = gym.make(ENV_ID)
+    obs, info = env.reset(seed=0)
+    inner = env.unwrapped
+    assert isinstance(inner, RandomTrackingEnv) and obs.shape == env.observation_space.shape
+    assert inner.inner.n_samples >= 631 and inner.inner.obs_frame == "robot" and inner.inner.horizon == 10
+    lo, hi = inner.line_speed
+    assert lo < 0.5 and lo < 1.5 < hi and hi - 1.5 >= 0.25  # test speeds inside, not at an edge
+    vec = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="sync", horizon=4, n_samples=50)
+    assert vec.reset(seed=1)[0].shape == (2, 7 + 5 * 7)
+    _, r, *_ = env.step(np.zeros(2))
+    assert r <= 0.0
 
 
+def test_random_env_rewards():
+    log = RandomTrackingEnv(horizon=3, n_samples=10)
+    raw = RandomTrackingEnv(horizon=3, n_samples=10, reward="env")
+    log.reset(seed=4)
+    raw.reset(seed=4)
+    _, r_log, _, _, info = log.step(np.array([0.3, -0.2]))
+    _, r_raw, _, _, info_raw = raw.step(np.array([0.3, -0.2]))
+    assert info["stage_cost"] == pytest.approx(info_raw["stage_cost"])
+    assert r_log == pytest.approx(-np.log1p(info["stage_cost"]))
+    assert r_raw == pytest.approx(-raw.inner.reward_scale * info["stage_cost"])
+    with pytest.raises(ValueError, match="reward"):
+        RandomTrackingEnv(reward="shaped")
+
+
+def test_random_tracking_env_draws_are_seeded_and_varied():
+    env = RandomTrackingEnv(horizon=3, n_samples=5)
+    configs = []
+    for seed in range(20):
+        obs, info = env.reset(seed=seed)
+        assert obs.shape == env.observation_space.shape
+        configs.append(info["path_config"])
+        lat, psi = env.initial_error_range
+        assert abs(info["e_lat"]) <= lat + 1e-9 and abs(info["e_psi"]) <= psi + 1e-6
+    assert env.reset(seed=3)[1]["path_config"] == configs[3]
+    kinds = {c["scenario"] for c in configs}
+    assert kinds == {"recovery_line", "recovery_circle"}
+    rates = [c["angular_rate"] for c in configs if "angular_rate" in c]
+    assert min(rates) < 0.0 < max(rates)  # both directions
+    with pytest.raises(ValueError, match="line_speed"):
+        RandomTrackingEnv(line_speed=(0.0, 1.0))
+    with pytest.raises(ValueError, match="scenario"):
+        RandomTrackingEnv(scenario="recovery_line")
+
+
+def test_validation_draws_are_fixed_and_not_the_training_draws():
+    val = RandomTrackingEnv(horizon=3, n_samples=5, validation_episodes=3)
+    first = [val.reset()[1] for _ in range(3)]
+    again = [val.reset()[1] for _ in range(3)]  # cycles through the same three
+    assert [f["path_config"] for f in first] == [a["path_config"] for a in again]
+    assert [f["e_lat"] for f in first] == [a["e_lat"] for a in again]
+    assert val.reset(options={"validation_index": 4})[1]["path_config"] == first[1]["path_config"]
+    assert val.reset(seed=123, options={"validation_index": 0})[1]["path_config"] == first[0]["path_config"]
+    train = RandomTrackingEnv(horizon=3, n_samples=5)
+    train_configs = [train.reset(seed=s)[1]["path_config"] for s in range(50)]
+    assert not any(f["path_config"] in train_configs for f in first)
+    other = RandomTrackingEnv(horizon=3, n_samples=5, validation_episodes=3, validation_seed=7)
+    assert other.reset()[1]["path_config"] != first[0]["path_config"]
+    with pytest.raises(ValueError, match="validation_index"):
+        train.reset(options={"validation_index": 0})
+    with pytest.raises(ValueError, match="validation_episodes"):
+        RandomTrackingEnv(validation_episodes=-1)
+
+
+def test_log_cost_reward_wrapper_matches_the_env_option():
+    env = LogCostReward(gym.make("CorridorTracking-v0", scenario="recovery_line", n_samples=10))
+    env.reset(seed=0)
+    _, r, _, _, info = env.step(np.zeros(2))
+    assert r == pytest.approx(-np.log1p(info["stage_cost"]))
+
+
+def test_eval_env_kwargs_drop_training_only_keys():
+    env = RandomTrackingEnv(horizon=4, n_samples=50, heading_reference="tangent")
+    assert env.eval_env_kwargs() == {"horizon": 4, "obs_frame": "robot", "heading_reference": "tangent"}
+    assert RandomTrackingEnv(**env.config()).config() == env.config()
+
+
+# ------------------------------------------------------------------ zoo training and loading
+def test_zoo_run_directory_has_model_statistics_and_curves(ppo_run):
+    params = ppo_run / ENV_ID
+    for path in (ppo_run / f"{ENV_ID}.zip", ppo_run / "best_model.zip", ppo_run / "curve.csv",
+                 ppo_run / "evaluations.npz", params / "vecnormalize.pkl", params / "best_vecnormalize.pkl",
+                 params / "config.yml", params / "args.yml"):
+        assert path.is_file(), path
+    curve = training.read_curve(ppo_run / "curve.csv")
+    assert len(curve["timesteps"]) >= 2 and np.all(np.diff(curve["timesteps"]) > 0)
+    assert np.all(curve["val_latP95_mean"] <= curve["val_latP95_max"])
+    evals = np.load(ppo_run / "evaluations.npz")
+    assert evals["results"].shape == (len(curve["timesteps"]), 2)
+    png = training.plot_curves(ppo_run)
+    assert png.is_file() and png.stat().st_size > 10_000
+
+
+def test_rl_policy_reads_zoo_runs(ppo_run):
+    for which in ("final", "best"):
+        pol = RLPolicy.load(ppo_run, which=which)
+        assert pol.algo == "ppo" and pol.vecnormalize is not None
+        assert pol.env_kwargs == {"horizon": 5, "obs_frame": "robot"}
+        res = run_episode(pol.make_env("recovery_line", n_samples=12), pol, seed=0)
+        assert len(res.log.action) == 11
+    with pytest.raises(ValueError, match="which"):
+        RLPolicy.load(ppo_run, which="last")
+
+
+@pytest.mark.parametrize("algo", ["sac", "ppo_lagrangian"])
+def test_zoo_training_other_algorithms(algo, tmp_path):
+    run = _zoo_train(algo, tmp_path)
+    pol = RLPolicy.load(run)
+    assert pol.algo == algo and zip_algo(run / f"{ENV_ID}.zip") == algo
+    if algo == "ppo_lagrangian":
+        curve = training.read_curve(run / "curve.csv")
+        assert np.isfinite(curve["lagrange"]).all() and pol.model.lagrange >= 0.0
+
+
+def test_shipped_model_by_name():
+    with pytest.raises(ValueError, match="shipped"):
+        RLPolicy.load("no_such_model")
+
+
+def _corrupt(src: Path, tmp_path: Path) -> Path:
+    dst = tmp_path / "run"
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_corrupt_zoo_directories_name_the_file(ppo_run, tmp_path):
+    d = _corrupt(ppo_run, tmp_path)
+    (d / f"{ENV_ID}.zip").unlink()
+    with pytest.raises(ValueError, match=f"{ENV_ID}.zip"):
+        RLPolicy.load(d)
+    shutil.rmtree(d)
+    d = _corrupt(ppo_run, tmp_path)
+    (d / ENV_ID / "args.yml").write_text("algo: [ppo\n")
+    with pytest.raises(ValueError, match="args.yml"):
+        RLPolicy.load(d)
+    shutil.rmtree(d)
+    d = _corrupt(ppo_run, tmp_path)
+    (d / ENV_ID / "vecnormalize.pkl").write_bytes(b"not a pickle")
+    with pytest.raises(ValueError, match="vecnormalize.pkl"):
+        RLPolicy.load(d)
+    (d / ENV_ID / "vecnormalize.pkl").write_bytes(pickle.dumps({"a": 1}))
+    with pytest.raises(ValueError, match="vecnormalize.pkl"):
+        RLPolicy.load(d)
+    shutil.rmtree(d)
+    d = _corrupt(ppo_run, tmp_path)
+    (d / ENV_ID / "vecnormalize.pkl").unlink()
+    with pytest.raises(ValueError, match="vecnormalize.pkl"):
+        RLPolicy.load(d)
+    shutil.rmtree(d)
+    d = _corrupt(ppo_run, tmp_path)
+    shutil.rmtree(d / ENV_ID)
+    with pytest.raises(ValueError, match="args.yml"):
+        RLPolicy.load(d)
+
+
+def test_zip_of_another_algorithm_is_a_value_error(ppo_dir, tmp_path):
+    from stable_baselines3 import SAC
+
+    pol = RLPolicy.load(ppo_dir)
+    d = tmp_path / "labelled_ppo"
+    shutil.copytree(ppo_dir, d)
+    SAC("MlpPolicy", pol.make_env("recovery_line", n_samples=5), learning_starts=1, buffer_size=10
+        ).save(d / "model.zip")
+    with pytest.raises(ValueError, match=r"model\.zip.*sac.*ppo"):
+        RLPolicy.load(d)
+    (d / "model.zip").write_bytes(b"PK not a zip")
+    with pytest.raises(ValueError, match=r"model\.zip"):
+        RLPolicy.load(d)
+
+
+def test_corrupt_project_directories_name_the_file(ppo_dir, tmp_path):
+    d = tmp_path / "p"
+    shutil.copytree(ppo_dir, d)
+    (d / "algo.json").write_text("{algo: ppo")
+    with pytest.raises(ValueError, match="algo.json"):
+        RLPolicy.load(d)
+    (d / "algo.json").write_text(json.dumps({"algo": "dqn"}))
+    with pytest.raises(ValueError, match="algo.json"):
+        RLPolicy.load(d)
+    (d / "algo.json").write_text(json.dumps({"algo": "ppo"}))
+    (d / "env_kwargs.json").write_text(json.dumps({"horizon": 7, "obs_frame": "robot"}))
+    with pytest.raises(ValueError, match="observations"):
+        RLPolicy.load(d)
+    (d / "env_kwargs.json").unlink()
+    with pytest.raises(ValueError, match="env_kwargs.json"):
+        RLPolicy.load(d)
+    with pytest.raises(ValueError, match="directory"):
+        RLPolicy.load(tmp_path / "missing" / "dir")
+
+
+# ------------------------------------------------------------------ policy behaviour
 def test_save_load_round_trip_identical_actions(ppo_dir, tmp_path):
     pol = RLPolicy.load(ppo_dir)
     env = pol.make_env("recovery_circle", n_samples=30)
@@ -57,8 +265,7 @@ def test_save_load_round_trip_identical_actions(ppo_dir, tmp_path):
     for _ in range(10):
         obs.append(env.step(env.action_space.sample())[0])
     obs = np.stack(obs)
-    copy_dir = pol.save(tmp_path / "copy")
-    again = RLPolicy.load(copy_dir)
+    again = RLPolicy.load(pol.save(tmp_path / "copy"))
     a1, _ = pol.predict(obs)
     a2, _ = again.predict(obs)
     np.testing.assert_array_equal(a1, a2)
@@ -75,8 +282,6 @@ def test_rl_policy_rejects_mismatched_observations(ppo_dir):
     default_env = gym.make("CorridorTracking-v0", scenario="recovery_line")
     with pytest.raises(ValueError, match="observation"):
         pol.predict(default_env.reset(seed=0)[0])
-    with pytest.raises(ValueError, match="directory"):
-        RLPolicy.load(ppo_dir / "missing")
 
 
 def test_rl_policy_non_finite_observation_gives_zero_torque(ppo_dir):
@@ -129,28 +334,21 @@ def test_sb3_evaluate_policy_on_each(ppo_dir):
         assert np.isfinite(mean) and mean < 0.0 and std == 0.0, name
 
 
-def test_random_tracking_env_draws_are_seeded_and_varied():
-    env = RandomTrackingEnv(horizon=3, obs_frame="robot", n_samples=5)
-    configs = []
-    for seed in range(20):
-        obs, info = env.reset(seed=seed)
-        assert obs.shape == env.observation_space.shape
-        configs.append(info["path_config"])
-        lat, psi = env.initial_error_range
-        assert abs(info["e_lat"]) <= lat + 1e-9 and abs(info["e_psi"]) <= psi + 1e-6
-    assert env.reset(seed=3)[1]["path_config"] == configs[3]
-    kinds = {c["scenario"] for c in configs}
-    assert kinds == {"recovery_line", "recovery_circle"}
-    rates = [c["angular_rate"] for c in configs if "angular_rate" in c]
-    assert min(rates) < 0.0 < max(rates)  # both directions
-    with pytest.raises(ValueError, match="line_speed"):
-        RandomTrackingEnv(line_speed=(0.0, 1.0))
-    with pytest.raises(ValueError, match="scenario"):
-        RandomTrackingEnv(scenario="recovery_line")
+# ------------------------------------------------------------------ callbacks and curves
+def test_wall_clock_limit_stops_training():
+    from stable_baselines3 import PPO
+
+    with pytest.raises(ValueError, match="max_minutes"):
+        training.WallClockLimit(0)
+    model = PPO("MlpPolicy", RandomTrackingEnv(horizon=3, n_samples=20), n_steps=32, batch_size=32,
+                n_epochs=1, device="cpu")
+    model.learn(10_000, callback=training.WallClockLimit(1e-9))
+    assert model.num_timesteps < 10_000
 
 
-def test_log_cost_reward_is_monotone_in_the_stage_cost():
-    env = LogCostReward(RandomTrackingEnv(horizon=3, n_samples=10))
-    env.reset(seed=0)
-    _, r, _, _, info = env.step(np.zeros(2))
-    assert r == pytest.approx(-np.log1p(info["stage_cost"]))
+def test_read_curve_names_a_bad_file(tmp_path):
+    with pytest.raises(ValueError, match="curve.csv"):
+        training.read_curve(tmp_path / "curve.csv")
+    (tmp_path / "curve.csv").write_text("timesteps,val\n1,abc\n")
+    with pytest.raises(ValueError, match="curve.csv"):
+        training.read_curve(tmp_path / "curve.csv")
