@@ -11,7 +11,9 @@ fitted to one scenario. The distribution (defaults):
   ``circle_speed`` = 0.1-1.0 m/s, direction (sign of ``angular_rate``) with probability 1/2 each,
   start phase uniform in [-pi, pi);
 * initial errors uniform in ``±initial_error_range`` = ±0.10 m, ±0.10 rad;
-* episodes of ``n_samples`` = 631 samples (31.5 s, as the paper's simulation scenarios).
+* episodes of ``n_samples`` = 631 samples (31.5 s, as the paper's simulation scenarios), ended
+  early only when the robot is more than ``terminate_lateral`` = 1.0 m off the path (ten times the
+  wall clearance, far outside the aisle; see "Early termination").
 
 The paper's simulation parameter set (weights, ±50 N·m) is used throughout; the hardware
 scenarios (±5 N·m) and the curving aisles are outside this distribution.
@@ -24,6 +26,15 @@ Rewards (``reward=``):
   term), which wrecks reward normalisation and critic targets; its logarithm stays within about
   0-20 per step.
 * ``"env"``: the env's own reward ``-reward_scale * stage_cost``.
+
+Early termination (training only, ``terminate_lateral=None`` switches it off): a robot 1 m off
+the path has left the aisle for good, and the rest of such an episode teaches nothing (a random
+policy spends most of a 631-sample episode metres away). The episode then ends with
+``terminated=True`` and, so that ending is never better than staying: the reward of that step plus
+its discounted tail ``r (gamma + ... + gamma^m) `` for the ``m`` remaining steps (the return of staying at
+that cost until the end, ``gamma`` = 0.99 as the agents'), and ``info["cost"]`` = 1 + ``m`` (every
+remaining sample counted as outside the corridor, so the episode cost of a safe-RL agent cannot be
+lowered by leaving). Validation and evaluation episodes never end early.
 
 Observation defaults for RL: ``obs_frame="robot"`` (heading as cos/sin, preview rotated into the
 body frame, torques divided by the limit: no angle wrap and no dependence on the global pose) and
@@ -103,6 +114,8 @@ class RandomTrackingEnv(gym.Env):
         n_samples: int = 631,
         validation_episodes: int = 0,
         validation_seed: int = VALIDATION_SEED,
+        terminate_lateral: float | None = 1.0,
+        gamma: float = 0.99,
         **env_kwargs: Any,
     ) -> None:
         try:
@@ -120,6 +133,13 @@ class RandomTrackingEnv(gym.Env):
             raise ValueError(f"validation_episodes must be a non-negative integer, got {validation_episodes!r}")
         if not is_integer(validation_seed) or validation_seed < 0:
             raise ValueError(f"validation_seed must be a non-negative integer, got {validation_seed!r}")
+        if terminate_lateral is not None and (isinstance(terminate_lateral, bool) or not isinstance(
+                terminate_lateral, (int, float)) or not math.isfinite(terminate_lateral) or terminate_lateral <= 0):
+            raise ValueError(f"terminate_lateral must be a positive number or None, got {terminate_lateral!r}")
+        if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0.0 <= gamma < 1.0:
+            raise ValueError(f"gamma must be a number in [0, 1), got {gamma!r}")
+        self.terminate_lateral = None if terminate_lateral is None else float(terminate_lateral)
+        self.gamma = float(gamma)
         self.p_circle = p
         self.line_angle = _interval("line_angle", line_angle)
         self.line_speed = _interval("line_speed", line_speed, positive=True)
@@ -150,7 +170,8 @@ class RandomTrackingEnv(gym.Env):
                 "circle_speed": list(self.circle_speed),
                 "initial_error_range": list(self.initial_error_range), "reward": self.reward,
                 "validation_episodes": self.validation_episodes,
-                "validation_seed": self.validation_seed, **self.env_kwargs}
+                "validation_seed": self.validation_seed, "terminate_lateral": self.terminate_lateral,
+                "gamma": self.gamma, **self.env_kwargs}
 
     def eval_env_kwargs(self) -> dict[str, Any]:
         """Keywords for ``CorridorTracking-v0`` with this env's observation layout and robot
@@ -200,6 +221,14 @@ class RandomTrackingEnv(gym.Env):
         obs, reward, terminated, truncated, info = self.inner.step(action)
         if self._log_cost:
             reward = log_cost_reward(info["stage_cost"])
+        if self.terminate_lateral is not None and not (terminated or truncated) \
+                and abs(info["e_lat"]) > self.terminate_lateral:
+            remaining = self.inner.n_samples - 1 - self.inner.k
+            g = self.gamma
+            reward = float(reward) * (1.0 + (g * (1.0 - g**remaining) / (1.0 - g) if g > 0 else 0.0))
+            info["cost"] = float(info["cost"]) + remaining
+            info["terminated_off_path"] = True
+            terminated = True
         return obs, reward, terminated, truncated, info
 
     @property

@@ -142,6 +142,7 @@ class ValidationCallback(BaseCallback):
         self._ep_cost = np.zeros(self.training_env.num_envs)
         config = self.training_env.env_method("config", indices=[0])[0]
         config["validation_episodes"] = self.n_episodes
+        config["terminate_lateral"] = None  # validation episodes run to the end, as the evaluation
         if self.validation_seed is not None:
             config["validation_seed"] = self.validation_seed
         self._env = RandomTrackingEnv(**config)
