@@ -11,7 +11,8 @@
   ``ENV_ID/config.yml`` (hyperparameters) and ``ENV_ID/vecnormalize.pkl`` (for the best model
   ``ENV_ID/best_vecnormalize.pkl`` when :class:`corridor_nmpc.training.ValidationCallback` wrote
   one); the evaluation env keywords are inferred from the training env id and its kwargs;
-* a **shipped model name** (``"ppo"``, ``"sac"``, ``"ppo_lagrangian"``): ``corridor_nmpc.models_dir() / name``.
+* a **shipped model name** (``"ppo"``, ``"sac"``, ``"ppo_lagrangian"``):
+  ``corridor_nmpc.models_dir() / name``.
 
 A missing or unreadable file, or a zip whose algorithm differs from the one the directory names,
 gives a ValueError naming the file. :meth:`RLPolicy.make_env` builds an evaluation env with the
@@ -156,7 +157,8 @@ def _eval_env_kwargs(env_id: str, env_kwargs: dict[str, Any], source: Path) -> d
         try:
             return RandomTrackingEnv(**env_kwargs).eval_env_kwargs()
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"{str(source)!r}: env_kwargs {env_kwargs!r} do not build {env_id}: {exc}") from None
+            raise ValueError(f"{str(source)!r}: env_kwargs {env_kwargs!r} do not build {env_id}: "
+                             f"{exc}") from None
     if env_id == ENV_ID:
         return {k: v for k, v in env_kwargs.items() if k not in _SCENARIO_KEYS}
     raise ValueError(f"{str(source)!r}: the model was trained on {env_id!r}, not on {RANDOM_ENV_ID!r} "
@@ -239,7 +241,8 @@ class RLPolicy:
         args = _ZooLoader.load(params / ZOO_ARGS_FILE)
         if not isinstance(args, dict) or not isinstance(args.get("algo"), str) \
                 or not isinstance(args.get("env"), str):
-            raise ValueError(f"{str(params / ZOO_ARGS_FILE)!r} must be rl-zoo3 arguments with 'algo' and 'env'")
+            raise ValueError(f"{str(params / ZOO_ARGS_FILE)!r} must be rl-zoo3 arguments with 'algo' "
+                             "and 'env'")
         algo, env_id = args["algo"], args["env"]
         if algo not in ALGOS:
             raise ValueError(f"{str(params / ZOO_ARGS_FILE)!r}: algo {algo!r} is not one of {ALGOS}")
@@ -279,21 +282,24 @@ class RLPolicy:
         try:
             model = _algo_class(algo).load(model_path, device=device)
         except Exception as exc:  # noqa: BLE001  (SB3 load errors are of many types)
-            raise ValueError(f"cannot load {str(model_path)!r} as {algo}: {type(exc).__name__}: {exc}") from None
+            raise ValueError(f"cannot load {str(model_path)!r} as {algo}: {type(exc).__name__}: "
+                             f"{exc}") from None
         obs_dim = int(np.prod(model.observation_space.shape))
         vecnorm = _load_vecnormalize(vec, obs_dim) if vec is not None else None
         policy = cls(model, env_kwargs, algo, vecnorm)
         try:
             expected = policy.make_env().observation_space.shape
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"env kwargs {env_kwargs!r} of {str(model_path)!r} do not build an env: {exc}") from None
+            raise ValueError(f"env kwargs {env_kwargs!r} of {str(model_path)!r} do not build an env: "
+                             f"{exc}") from None
         if expected != model.observation_space.shape:
             raise ValueError(f"{str(model_path)!r} expects observations {model.observation_space.shape}, "
                              f"its env kwargs {env_kwargs!r} give {expected}")
         return policy
 
     def save(self, directory: str | Path) -> Path:
-        """Write the project layout: ``model.zip``, ``env_kwargs.json``, ``algo.json``, ``vecnormalize.pkl``."""
+        """Write the project layout: ``model.zip``, ``env_kwargs.json``, ``algo.json``,
+        ``vecnormalize.pkl``."""
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
         self.model.save(d / MODEL_FILE)

@@ -130,12 +130,15 @@ class RandomTrackingEnv(gym.Env):
         if reward not in REWARDS:
             raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
         if not is_integer(validation_episodes) or validation_episodes < 0:
-            raise ValueError(f"validation_episodes must be a non-negative integer, got {validation_episodes!r}")
+            raise ValueError("validation_episodes must be a non-negative integer, "
+                             f"got {validation_episodes!r}")
         if not is_integer(validation_seed) or validation_seed < 0:
             raise ValueError(f"validation_seed must be a non-negative integer, got {validation_seed!r}")
-        if terminate_lateral is not None and (isinstance(terminate_lateral, bool) or not isinstance(
-                terminate_lateral, (int, float)) or not math.isfinite(terminate_lateral) or terminate_lateral <= 0):
-            raise ValueError(f"terminate_lateral must be a positive number or None, got {terminate_lateral!r}")
+        if terminate_lateral is not None and (
+                isinstance(terminate_lateral, bool) or not isinstance(terminate_lateral, (int, float))
+                or not math.isfinite(terminate_lateral) or terminate_lateral <= 0):
+            raise ValueError(f"terminate_lateral must be a positive number or None, "
+                             f"got {terminate_lateral!r}")
         if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0.0 <= gamma < 1.0:
             raise ValueError(f"gamma must be a number in [0, 1), got {gamma!r}")
         self.terminate_lateral = None if terminate_lateral is None else float(terminate_lateral)

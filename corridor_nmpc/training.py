@@ -14,7 +14,9 @@ keyed by ``CorridorTrackingRandom-v0``). This module adds only what the zoo lack
   into the zoo's run directory; it also logs the training episodes' return and cost;
 * :class:`WallClockLimit`: stops training after ``max_minutes`` of wall time (shared machine);
 * :func:`plot_curves`: one figure per run (return, cost, validation latP95 against steps and
-  wall time), ``python -m corridor_nmpc.training plot RUN_DIR``.
+  wall time), ``python -m corridor_nmpc.training plot RUN_DIR``;
+* :func:`export_run`: a run's best or final model into a shipped-model directory,
+  ``python -m corridor_nmpc.training export RUN_DIR models/ppo``.
 """
 
 from __future__ import annotations
@@ -305,16 +307,64 @@ def plot_curves(run_dir: str | Path, title: str | None = None, out: str | Path |
     return out_path
 
 
+# ---------------------------------------------------------------------------------------- export
+#: Files of a zoo run copied beside an exported model (provenance and curves).
+EXPORT_FILES = (CURVE_FILE, CURVE_FIGURE, "evaluations.npz")
+EXPORT_PARAMS_FILES = ("config.yml", "args.yml", "command.txt")
+
+
+def export_run(run_dir: str | Path, out_dir: str | Path, which: str = "best") -> Path:
+    """Copy a zoo run's ``which`` model (``"best"`` by validation or ``"final"``) into ``out_dir`` in
+    the project layout (:meth:`controllers.RLPolicy.save`: model, statistics, ``algo.json``,
+    ``env_kwargs.json``; no replay buffer), with the run's curves, ``config.yml``, ``args.yml``,
+    ``command.txt`` and a ``training.json`` summary (steps, wall time, which model)."""
+    import json
+    import shutil
+
+    from controllers.rl import RLPolicy
+
+    run = Path(run_dir)
+    policy = RLPolicy.load(run, which=which)
+    out = policy.save(out_dir)
+    for name in EXPORT_FILES:
+        if (run / name).is_file():
+            shutil.copy2(run / name, out / name)
+    params = next(p.parent for p in run.glob("*/args.yml"))
+    for name in EXPORT_PARAMS_FILES:
+        if (params / name).is_file():
+            shutil.copy2(params / name, out / name)
+    curve = read_curve(run / CURVE_FILE)
+    summary: dict[str, Any] = {
+        "algo": policy.algo, "env_id": params.name, "model": which, "run_dir": str(run),
+        "timesteps": int(curve["timesteps"][-1]), "wall_min": round(float(curve["wall_s"][-1]) / 60.0, 1),
+        "env_kwargs": policy.env_kwargs,
+    }
+    if which == "best":
+        # the callback's rule: the first validation with the smallest (collision %, mean latP95)
+        score = list(zip(curve["val_collision_pct"], curve["val_latP95_mean"], strict=True))
+        i = min(range(len(score)), key=score.__getitem__)
+        summary["best_at_timesteps"] = int(curve["timesteps"][i])
+    if np.isfinite(curve["lagrange"]).any():
+        summary["final_lagrange"] = float(curve["lagrange"][-1])
+    (out / "training.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return out
+
+
 # ---------------------------------------------------------------------------------------- entry point
 def main(argv: list[str] | None = None) -> int:
     """``python -m rl_zoo3.train`` with ``ppo_lagrangian`` registered; ``plot RUN_DIR [TITLE]``
-    redraws a run's curve figure. ``--gym-packages corridor_env`` is added when missing, and
-    ``--conf-file`` defaults to the shipped ``hyperparams/ALGO.yml``."""
+    redraws a run's curve figure; ``export RUN_DIR OUT_DIR [best|final]`` is :func:`export_run`.
+    ``--gym-packages corridor_env`` is added when missing, and ``--conf-file`` defaults to the shipped ``hyperparams/ALGO.yml``."""
     args = list(sys.argv[1:] if argv is None else argv)
     if args and args[0] == "plot":
         if len(args) not in (2, 3):
             raise ValueError("usage: plot RUN_DIR [TITLE]")
         logger.info("wrote %s", plot_curves(args[1], *args[2:]))
+        return 0
+    if args and args[0] == "export":
+        if len(args) not in (3, 4):
+            raise ValueError("usage: export RUN_DIR OUT_DIR [best|final]")
+        logger.info("wrote %s", export_run(args[1], args[2], *args[3:]))
         return 0
     register_algos()
     if "--gym-packages" not in args:

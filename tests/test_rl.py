@@ -45,7 +45,8 @@ def _tiny_conf(algo: str, out: Path) -> Path:
 def _zoo_train(algo: str, out: Path) -> Path:
     conf = _tiny_conf(algo, out)
     assert training.main(["--algo", algo, "--env", ENV_ID, "--conf-file", str(conf), "--seed", "0",
-                          "--eval-freq", "-1", "--num-threads", "1", "--device", "cpu", "-f", str(out / "logs"),
+                          "--eval-freq", "-1", "--num-threads", "1", "--device", "cpu",
+                          "-f", str(out / "logs"),
                           "--env-kwargs", "horizon:5", "n_samples:40", "--verbose", "0"]) == 0
     runs = sorted((out / "logs" / algo).glob(f"{ENV_ID}_*"))
     assert len(runs) == 1
@@ -352,3 +353,18 @@ def test_read_curve_names_a_bad_file(tmp_path):
     (tmp_path / "curve.csv").write_text("timesteps,val\n1,abc\n")
     with pytest.raises(ValueError, match="curve.csv"):
         training.read_curve(tmp_path / "curve.csv")
+
+
+def test_export_run_writes_a_loadable_small_model_dir(ppo_run, tmp_path):
+    out = training.export_run(ppo_run, tmp_path / "ppo", which="best")
+    for name in ("model.zip", "vecnormalize.pkl", "algo.json", "env_kwargs.json", "curve.csv",
+                 "config.yml", "args.yml", "training.json"):
+        assert (out / name).is_file(), name
+    summary = json.loads((out / "training.json").read_text())
+    curve = training.read_curve(ppo_run / "curve.csv")
+    assert summary["timesteps"] == int(curve["timesteps"][-1]) and summary["model"] == "best"
+    assert summary["best_at_timesteps"] in curve["timesteps"]
+    a = RLPolicy.load(out)
+    b = RLPolicy.load(ppo_run, which="best")
+    obs = a.make_env("recovery_line", n_samples=5).reset(seed=0)[0]
+    np.testing.assert_array_equal(a.predict(obs)[0], b.predict(obs)[0])
