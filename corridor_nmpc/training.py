@@ -354,7 +354,8 @@ def export_run(run_dir: str | Path, out_dir: str | Path, which: str = "best") ->
 def main(argv: list[str] | None = None) -> int:
     """``python -m rl_zoo3.train`` with ``ppo_lagrangian`` registered; ``plot RUN_DIR [TITLE]``
     redraws a run's curve figure; ``export RUN_DIR OUT_DIR [best|final]`` is :func:`export_run`.
-    ``--gym-packages corridor_env`` is added when missing, and ``--conf-file`` defaults to the shipped ``hyperparams/ALGO.yml``."""
+    ``--gym-packages corridor_env`` is added when missing, and ``--conf-file`` defaults
+    to the shipped ``hyperparams/ALGO.yml``."""
     args = list(sys.argv[1:] if argv is None else argv)
     if args and args[0] == "plot":
         if len(args) not in (2, 3):
