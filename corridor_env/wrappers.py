@@ -12,8 +12,9 @@ fitted to one scenario. The distribution (defaults):
   start phase uniform in [-pi, pi);
 * initial errors uniform in ``±initial_error_range`` = ±0.10 m, ±0.10 rad;
 * episodes of ``n_samples`` = 631 samples (31.5 s, as the paper's simulation scenarios), ended
-  early only when the robot is more than ``terminate_lateral`` = 1.0 m off the path (ten times the
-  wall clearance, far outside the aisle; see "Early termination").
+  early only when the robot's centre is more than ``terminate_lateral`` = 0.25 m off the path
+  (2.5 times the 0.10 m wall clearance: the robot has crashed into the aisle wall; see "Early
+  termination").
 
 The paper's simulation parameter set (weights, ±50 N·m) is used throughout; the hardware
 scenarios (±5 N·m) and the curving aisles are outside this distribution.
@@ -27,9 +28,10 @@ Rewards (``reward=``):
   0-20 per step.
 * ``"env"``: the env's own reward ``-reward_scale * stage_cost``.
 
-Early termination (training only, ``terminate_lateral=None`` switches it off): a robot 1 m off
-the path has left the aisle for good, and the rest of such an episode teaches nothing (a random
-policy spends most of a 631-sample episode metres away). The episode then ends with
+Early termination (training only, ``terminate_lateral=None`` switches it off): a robot 0.25 m off
+the path has crashed into the wall, and the rest of such an episode teaches nothing (a random
+policy spends most of a 631-sample episode metres away, which also stretches the observation
+normalisation over metres and hides centimetre errors). The episode then ends with
 ``terminated=True`` and, so that ending is never better than staying: the reward of that step plus
 its discounted tail ``r (gamma + ... + gamma^m) `` for the ``m`` remaining steps (the return of staying at
 that cost until the end, ``gamma`` = 0.99 as the agents'), and ``info["cost"]`` = 1 + ``m`` (every
@@ -114,7 +116,7 @@ class RandomTrackingEnv(gym.Env):
         n_samples: int = 631,
         validation_episodes: int = 0,
         validation_seed: int = VALIDATION_SEED,
-        terminate_lateral: float | None = 1.0,
+        terminate_lateral: float | None = 0.25,
         gamma: float = 0.99,
         **env_kwargs: Any,
     ) -> None:

@@ -21,9 +21,9 @@ CorridorTrackingRandom-v0:
   max_grad_norm: 0.5
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
   # Lagrangian (see corridor_nmpc/ppo_lagrangian.py): budget 5 samples outside the corridor per
-  # 631-sample episode (0.8 %), dual step 0.002 per rollout and unit of excess episode cost.
+  # 631-sample episode (0.8 %), dual step 0.0002 per rollout and unit of excess episode cost.
   cost_limit: 5.0
-  lagrange_lr: 0.002
+  lagrange_lr: 0.0002
   lagrange_init: 0.0
   lagrange_max: 20.0
   callback:
