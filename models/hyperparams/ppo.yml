@@ -1,9 +1,13 @@
-# rl-zoo3 hyperparameters for PPO on the corridor training distribution (python -m rl_zoo3.train
-# --algo ppo --env CorridorTrackingRandom-v0 --gym-packages corridor_env --conf-file this_file).
-# Start: the zoo's continuous-control PPO conventions (Pendulum/BipedalWalker entries: VecNormalize
-# on observations and rewards, 10 epochs, GAE 0.95, clip 0.2), gamma 0.99 (a 2 s horizon at dt = 0.05 s);
-# log_std_init -1 (the zoo's MuJoCo entries use -2) because full-scale random torques throw the robot
-# metres off the path within a second. n_timesteps is an upper bound: WallClockLimit stops training.
+# rl-zoo3 hyperparameters for PPO on the corridor training distribution:
+#   python -m rl_zoo3.train --algo ppo --env CorridorTrackingRandom-v0 --gym-packages corridor_env \
+#       --conf-file models/hyperparams/ppo.yml --seed 0 --eval-freq -1 --num-threads 1 --device cpu
+# The zoo's continuous-control PPO conventions (its Pendulum/BipedalWalker entries: VecNormalize on
+# observations and rewards, 10 epochs, GAE 0.95, clip 0.2), gamma 0.99 (effective horizon 100 steps
+# = 5 s at dt = 0.05 s), log_std_init -1 (the zoo's MuJoCo entries use -2) because full-scale random
+# torques throw the robot metres off the path within a second. n_timesteps is an upper bound: the
+# WallClockLimit callback stops training after max_minutes (the machine is shared). The zoo's own
+# EvalCallback is switched off (--eval-freq -1): ValidationCallback validates on fixed random draws
+# of the training distribution (never the test scenarios) and saves best_model.zip.
 CorridorTrackingRandom-v0:
   n_envs: 2
   n_timesteps: !!float 4e6

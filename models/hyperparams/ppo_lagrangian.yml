@@ -1,9 +1,9 @@
-# rl-zoo3 hyperparameters for PPO-Lagrangian (corridor_nmpc.ppo_lagrangian) on the corridor training distribution (python -m corridor_nmpc.training
-# --algo ppo_lagrangian --env CorridorTrackingRandom-v0 --gym-packages corridor_env --conf-file this_file).
-# The PPO entry's hyperparameters (identical, so the difference is the Lagrangian). PPO's: the zoo's continuous-control PPO conventions (Pendulum/BipedalWalker entries: VecNormalize
-# on observations and rewards, 10 epochs, GAE 0.95, clip 0.2), gamma 0.99 (a 2 s horizon at dt = 0.05 s);
-# log_std_init -1 (the zoo's MuJoCo entries use -2) because full-scale random torques throw the robot
-# metres off the path within a second. n_timesteps is an upper bound: WallClockLimit stops training.
+# rl-zoo3 hyperparameters for PPO-Lagrangian (corridor_nmpc/ppo_lagrangian.py), through the
+# wrapper that registers the algorithm with the zoo:
+#   python -m corridor_nmpc.training --algo ppo_lagrangian --env CorridorTrackingRandom-v0 \
+#       --gym-packages corridor_env --conf-file models/hyperparams/ppo_lagrangian.yml --seed 0 \
+#       --eval-freq -1 --num-threads 1 --device cpu
+# PPO's entry unchanged (models/hyperparams/ppo.yml), so the difference is the Lagrangian.
 CorridorTrackingRandom-v0:
   n_envs: 2
   n_timesteps: !!float 4e6
@@ -20,8 +20,12 @@ CorridorTrackingRandom-v0:
   vf_coef: 0.5
   max_grad_norm: 0.5
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
-  # Lagrangian (see corridor_nmpc/ppo_lagrangian.py): budget 5 samples outside the corridor per
-  # 631-sample episode (0.8 %), dual step 0.0002 per rollout and unit of excess episode cost.
+  # Lagrangian: budget d = 5 samples outside the corridor per 631-sample episode (0.8 %; the
+  # improved NMPC needs about 10 from the worst 0.10 m start, and the training starts are spread
+  # over +-0.10 m); dual step lambda += 2e-4 * (mean episode cost - d) per rollout (2048 steps):
+  # a random policy's ~600 costly samples raise lambda by ~0.12 per rollout, so lambda follows
+  # the policy on a slower time scale (two-timescale dual ascent); lambda_max 20 bounds the
+  # penalty at ~2.5x the log-cost reward at the wall (~8 per sample).
   cost_limit: 5.0
   lagrange_lr: 0.0002
   lagrange_init: 0.0

@@ -1,5 +1,6 @@
-# rl-zoo3 hyperparameters for SAC on the corridor training distribution (python -m rl_zoo3.train
-# --algo sac --env CorridorTrackingRandom-v0 --gym-packages corridor_env --conf-file this_file).
+# rl-zoo3 hyperparameters for SAC on the corridor training distribution:
+#   python -m rl_zoo3.train --algo sac --env CorridorTrackingRandom-v0 --gym-packages corridor_env \
+#       --conf-file models/hyperparams/sac.yml --seed 0 --eval-freq -1 --num-threads 1 --device cpu
 # SB3/zoo defaults for continuous control (lr 3e-4, batch 256, tau 0.005, gamma 0.99, automatic
 # entropy, [256, 256]) with the zoo's learning_starts 10000; observations normalised, rewards not
 # (the zoo's convention for SAC). n_timesteps is an upper bound: WallClockLimit stops training.
