@@ -10,6 +10,12 @@ fitted to one scenario. The distribution (defaults):
 * circles: radius uniform in ``circle_radius`` = 1-5 m, speed ``R |omega|`` uniform in
   ``circle_speed`` = 0.1-1.0 m/s, direction (sign of ``angular_rate``) with probability 1/2 each,
   start phase uniform in [-pi, pi);
+* curving aisles (probability ``p_curve``, default 0: off): a straight of 0.5-3 m, then turns
+  (a clothoid of 0.5-2 m to a curvature uniform in ``±curve_kappa`` = ±0.5 1/m, an arc of 0-3 m,
+  a clothoid of 0.5-2 m back to straight, a straight of 0-3 m) until the path covers the episode,
+  at a speed uniform in ``curve_speed`` = 0.2-1.2 m/s, start heading uniform in [-pi, pi); the
+  lines and circles share the rest with the proportions above. These are random curves, not the
+  ``s_curve``, ``aisle_turn`` and ``lane_change`` test aisles;
 * initial errors uniform in ``±initial_error_range`` = ±0.10 m, ±0.10 rad;
 * episodes of ``n_samples`` = 631 samples (31.5 s, as the paper's simulation scenarios), ended
   early only when the robot's centre is more than ``terminate_lateral`` = 0.25 m off the path
@@ -72,7 +78,7 @@ VALIDATION_SEED = 20_260_000
 #: Keywords of the inner env that are training-only (not part of the evaluation env).
 _TRAINING_ONLY = ("n_samples",)
 _DRAWN = ("scenario", "path", "initial_error_range", "speed", "angle", "radius", "angular_rate",
-          "phase", "initial_lateral_error", "initial_heading_error")
+          "segments", "heading0", "phase", "initial_lateral_error", "initial_heading_error")
 
 
 def _interval(name: str, value: tuple[float, float], positive: bool = False) -> tuple[float, float]:
@@ -117,6 +123,9 @@ class RandomTrackingEnv(gym.Env):
         validation_episodes: int = 0,
         validation_seed: int = VALIDATION_SEED,
         terminate_lateral: float | None = 0.25,
+        p_curve: float = 0.0,
+        curve_speed: tuple[float, float] = (0.2, 1.2),
+        curve_kappa: float = 0.5,
         gamma: float = 0.99,
         **env_kwargs: Any,
     ) -> None:
@@ -146,6 +155,17 @@ class RandomTrackingEnv(gym.Env):
         self.terminate_lateral = None if terminate_lateral is None else float(terminate_lateral)
         self.gamma = float(gamma)
         self.p_circle = p
+        try:
+            self.p_curve = float(p_curve)
+            self.curve_kappa = float(curve_kappa)
+        except (TypeError, ValueError):
+            raise ValueError(f"p_curve and curve_kappa must be numbers, got {p_curve!r}, "
+                             f"{curve_kappa!r}") from None
+        if not 0.0 <= self.p_curve <= 1.0:
+            raise ValueError(f"p_curve must be in [0, 1], got {p_curve!r}")
+        if not (math.isfinite(self.curve_kappa) and self.curve_kappa > 0.0):
+            raise ValueError(f"curve_kappa must be positive and finite, got {curve_kappa!r}")
+        self.curve_speed = _interval("curve_speed", curve_speed, positive=True)
         self.line_angle = _interval("line_angle", line_angle)
         self.line_speed = _interval("line_speed", line_speed, positive=True)
         self.circle_radius = _interval("circle_radius", circle_radius, positive=True)
@@ -176,14 +196,33 @@ class RandomTrackingEnv(gym.Env):
                 "initial_error_range": list(self.initial_error_range), "reward": self.reward,
                 "validation_episodes": self.validation_episodes,
                 "validation_seed": self.validation_seed, "terminate_lateral": self.terminate_lateral,
-                "gamma": self.gamma, **self.env_kwargs}
+                "gamma": self.gamma, "p_curve": self.p_curve,
+                "curve_speed": list(self.curve_speed), "curve_kappa": self.curve_kappa, **self.env_kwargs}
 
     def eval_env_kwargs(self) -> dict[str, Any]:
         """Keywords for ``CorridorTracking-v0`` with this env's observation layout and robot
         (the training-only ``n_samples`` left out: evaluation uses the scenario's length)."""
         return {k: v for k, v in self.env_kwargs.items() if k not in _TRAINING_ONLY}
 
+    def _draw_curve(self, rng: np.random.Generator) -> dict[str, Any]:
+        speed = float(rng.uniform(*self.curve_speed))
+        needed = speed * 0.05 * (int(self.env_kwargs["n_samples"]) + int(self.env_kwargs["horizon"]) + 2)
+        segments = [(float(rng.uniform(0.5, 3.0)), 0.0, 0.0)]
+        total = segments[0][0]
+        while total < needed:
+            kappa = float(rng.uniform(-self.curve_kappa, self.curve_kappa))
+            turn = [(float(rng.uniform(0.5, 2.0)), 0.0, kappa),
+                    (float(rng.uniform(0.0, 3.0)) + 1e-3, kappa, kappa),
+                    (float(rng.uniform(0.5, 2.0)), kappa, 0.0),
+                    (float(rng.uniform(0.0, 3.0)) + 1e-3, 0.0, 0.0)]
+            segments += turn
+            total += sum(t[0] for t in turn)
+        return {"scenario": "s_curve", "segments": tuple(segments), "speed": speed,
+                "heading0": float(rng.uniform(-math.pi, math.pi))}
+
     def _draw_config(self, rng: np.random.Generator) -> dict[str, Any]:
+        if self.p_curve > 0.0 and rng.uniform() < self.p_curve:
+            return self._draw_curve(rng)
         if rng.uniform() < self.p_circle:
             radius = float(rng.uniform(*self.circle_radius))
             speed = float(rng.uniform(*self.circle_speed))

@@ -368,3 +368,18 @@ def test_export_run_writes_a_loadable_small_model_dir(ppo_run, tmp_path):
     b = RLPolicy.load(ppo_run, which="best")
     obs = a.make_env("recovery_line", n_samples=5).reset(seed=0)[0]
     np.testing.assert_array_equal(a.predict(obs)[0], b.predict(obs)[0])
+
+
+def test_random_curves_are_drawn_only_when_asked():
+    plain = RandomTrackingEnv(horizon=3, n_samples=50)
+    assert all(plain.reset(seed=s)[1]["path_config"]["scenario"] != "s_curve" for s in range(30))
+    curvy = RandomTrackingEnv(horizon=3, n_samples=50, p_curve=1.0, curve_kappa=0.4)
+    for seed in range(5):
+        cfg = curvy.reset(seed=seed)[1]["path_config"]
+        kappas = np.array(cfg["segments"])[:, 1:]
+        assert cfg["scenario"] == "s_curve" and np.abs(kappas).max() <= 0.4
+        assert np.array(cfg["segments"])[:, 0].sum() >= cfg["speed"] * 0.05 * 50  # covers the episode
+        # curvature continuous from one segment to the next
+        np.testing.assert_array_equal(kappas[1:, 0], kappas[:-1, 1])
+    with pytest.raises(ValueError, match="p_curve"):
+        RandomTrackingEnv(p_curve=1.5)
