@@ -6,7 +6,7 @@
 # PPO's entry unchanged (models/hyperparams/ppo.yml), so the difference is the Lagrangian.
 CorridorTrackingRandom-v0:
   n_envs: 2
-  n_timesteps: !!float 4e6
+  n_timesteps: !!float 1.5e6
   policy: 'MlpPolicy'
   normalize: "{'norm_obs': True, 'norm_reward': True, 'clip_obs': 10.0}"
   n_steps: 1024
@@ -14,7 +14,8 @@ CorridorTrackingRandom-v0:
   gamma: 0.99
   gae_lambda: 0.95
   n_epochs: 10
-  learning_rate: !!float 3e-4
+  learning_rate: lin_3e-4
+  target_kl: 0.02
   clip_range: 0.2
   ent_coef: 0.0
   vf_coef: 0.5
