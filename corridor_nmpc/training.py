@@ -10,7 +10,8 @@ keyed by ``CorridorTrackingRandom-v0``). This module adds only what the zoo lack
   ``eval_freq`` steps the deterministic policy runs the fixed validation draws of the training
   distribution (``validation_episodes`` random paths from a separate seed, never a test scenario)
   and the project's metrics are computed; it writes ``curve.csv``, ``evaluations.npz`` (SB3's
-  format) and, on a new best validation score, ``best_model.zip`` and ``ENV_ID/best_vecnormalize.pkl``
+  format) and, on a new best mean validation return (:func:`validation_score`), ``best_model.zip``
+  and ``ENV_ID/best_vecnormalize.pkl``
   into the zoo's run directory; it also logs the training episodes' return and cost;
 * :class:`WallClockLimit`: stops training after ``max_minutes`` of wall time (shared machine);
 * :func:`plot_curves`: one figure per run (return, cost, validation latP95 against steps and
@@ -99,11 +100,12 @@ def _run_dir(venv: Any) -> Path | None:
     return None
 
 
-def validation_score(rows: list[dict[str, float]]) -> tuple[float, float]:
-    """Sort key of one validation run (lower is better): centre collisions first, then the mean
-    latP95 (the evaluation targets, measured on validation paths only)."""
-    return (float(np.mean([r["collision_pct"] for r in rows])),
-            float(np.mean([r["latP95"] for r in rows])))
+def validation_score(returns: list[float]) -> float:
+    """Score of one validation run (lower is better): minus the mean episode return of the training
+    reward on the validation draws, the criterion of SB3's EvalCallback. (A lexicographic score,
+    centre collisions first, stalled on one early checkpoint: the collision percentage moves in
+    steps of one sample in 6310, while the latP95 kept improving.)"""
+    return -float(np.mean(returns))
 
 
 class ValidationCallback(BaseCallback):
@@ -191,7 +193,7 @@ class ValidationCallback(BaseCallback):
             returns.append(float(result.log.reward.sum()))
             lengths.append(len(result.log.reward))
             costs.append(float(np.count_nonzero(np.abs(result.log.e_lat[1:]) > self._env.params.d_safe)))
-        score = validation_score(episodes)
+        score = validation_score(returns)
         row = {
             "timesteps": int(self.num_timesteps), "wall_s": round(time.time() - self._t0, 1),
             "train_return": float(np.mean(self._train_returns)) if self._train_returns else math.nan,
@@ -203,6 +205,7 @@ class ValidationCallback(BaseCallback):
             "val_collision_pct": float(np.mean([m["collision_pct"] for m in episodes])),
             "val_body_collision_pct": float(np.mean([m["body_collision_pct"] for m in episodes])),
             "lagrange": float(getattr(self.model, "lagrange", math.nan)),
+            "best": int(self.best is None or score < self.best),
         }
         self.rows.append(row)
         for key, value in row.items():
@@ -215,14 +218,13 @@ class ValidationCallback(BaseCallback):
         self._evals["results"].append(returns)
         self._evals["ep_lengths"].append(lengths)
         np.savez(self.log_dir / "evaluations.npz", **{k: np.array(v) for k, v in self._evals.items()})
-        if self.best is None or score < self.best:
+        if row["best"]:
             self.best = score
             self.model.save(self.log_dir / "best_model.zip")
             if vecnorm is not None:
                 params_dir = self.log_dir / self._env_id
                 params_dir.mkdir(exist_ok=True)
                 vecnorm.save(str(params_dir / BEST_VECNORM_FILE))
-            row["best"] = True
         if self.verbose:
             logger.info("validation at %d steps: %s", self.num_timesteps, row)
         return row
@@ -239,7 +241,7 @@ def _algo_name(model: Any) -> str:
 # ---------------------------------------------------------------------------------------- curves
 def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     """Write ``rows`` (dicts with the keys of the first row) to ``path``."""
-    keys = [k for k in rows[0] if k != "best"]
+    keys = list(rows[0])
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         w.writeheader()
@@ -340,9 +342,11 @@ def export_run(run_dir: str | Path, out_dir: str | Path, which: str = "best") ->
         "env_kwargs": policy.env_kwargs,
     }
     if which == "best":
-        # the callback's rule: the first validation with the smallest (collision %, mean latP95)
-        score = list(zip(curve["val_collision_pct"], curve["val_latP95_mean"], strict=True))
-        i = min(range(len(score)), key=score.__getitem__)
+        if "best" in curve:
+            i = int(np.flatnonzero(curve["best"] == 1)[-1])
+        else:  # runs before the "best" column: the first smallest (collision %, mean latP95)
+            score = list(zip(curve["val_collision_pct"], curve["val_latP95_mean"], strict=True))
+            i = min(range(len(score)), key=score.__getitem__)
         summary["best_at_timesteps"] = int(curve["timesteps"][i])
     if np.isfinite(curve["lagrange"]).any():
         summary["final_lagrange"] = float(curve["lagrange"][-1])
