@@ -59,6 +59,36 @@ def hyperparams_dir() -> Path:
     return models_dir() / "hyperparams"
 
 
+def zoo_hyperparams(algo: str, conf_file: str | Path | None = None, env_id: str = "CorridorTrackingRandom-v0"
+                    ) -> tuple[dict[str, Any], dict[str, Any], int]:
+    """``(model kwargs, VecNormalize kwargs, n_envs)`` of a zoo hyperparameter entry, for using the
+    shipped hyperparameters outside the zoo (benchmarks). Callbacks and ``n_timesteps`` are dropped;
+    ``lin_X`` learning rates become the zoo's linear schedule, string ``policy_kwargs`` and
+    ``normalize`` are evaluated as the zoo does."""
+    import ast
+
+    import yaml
+    from rl_zoo3.utils import linear_schedule
+    from torch import nn  # noqa: F401  (names policy_kwargs strings may use)
+
+    path = Path(conf_file) if conf_file is not None else hyperparams_dir() / f"{algo}.yml"
+    try:
+        entry = dict(yaml.safe_load(path.read_text())[env_id])
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
+        raise ValueError(f"no {env_id} entry readable in {str(path)!r}: {exc}") from None
+    n_envs = int(entry.pop("n_envs", 1))
+    for key in ("n_timesteps", "callback", "env_wrapper"):
+        entry.pop(key, None)
+    normalize = entry.pop("normalize", False)
+    norm_kwargs = ast.literal_eval(normalize) if isinstance(normalize, str) else ({} if normalize else None)
+    if isinstance(entry.get("policy_kwargs"), str):
+        entry["policy_kwargs"] = eval(entry["policy_kwargs"], {"dict": dict, "nn": nn})  # noqa: S307 (zoo syntax)
+    for key in ("learning_rate", "clip_range"):
+        if isinstance(entry.get(key), str) and entry[key].startswith("lin_"):
+            entry[key] = linear_schedule(float(entry[key][4:]))
+    return entry, norm_kwargs or {}, n_envs
+
+
 # ---------------------------------------------------------------------------------------- callbacks
 class WallClockLimit(BaseCallback):
     """Stop training after ``max_minutes`` of wall time, counted from the start of ``learn``."""

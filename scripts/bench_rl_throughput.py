@@ -3,14 +3,15 @@
 
     python scripts/bench_rl_throughput.py --timesteps 16384 --rounds 3 --out results/bench_rl
 
-Each round trains a fresh PPO (the shipped PPO hyperparameters of ``scripts/train_rl.py``,
-VecNormalize, ``--n-envs`` DummyVecEnv copies, 1 torch thread) for ``--timesteps`` steps on each
+Each round trains a fresh PPO (the shipped hyperparameters ``models/hyperparams/ppo.yml`` read by
+``corridor_nmpc.training.zoo_hyperparams``, VecNormalize, ``--n-envs`` DummyVecEnv copies, 1 torch
+thread) for ``--timesteps`` steps on each
 env in turn; the order rotates between rounds so drifts of the shared machine's load hit every
 env alike. Reported: median steps/s per env and the overhead ``sps(Pendulum)/sps(env) - 1``
-(target: at most 10 %). Envs: ``train`` (the RL training env: RandomTrackingEnv + LogCostReward,
-horizon 10, robot frame, 201-sample episodes), ``default`` (``CorridorTracking-v0`` recovery_line,
-horizon 20, global frame), ``Pendulum-v1`` and, as a control, ``Pendulum-v1`` with its observation
-zero-padded to the training env's size (84): the difference between the two Pendulums is the cost
+(target: at most 10 %). Envs: ``train`` (the RL training env ``CorridorTrackingRandom-v0`` with its
+defaults: log-cost reward, horizon 10, robot frame, 631-sample episodes), ``default``
+(``CorridorTracking-v0`` recovery_line, horizon 20, global frame), ``Pendulum-v1`` and, as a
+control, ``Pendulum-v1`` with its observation zero-padded to the training env's size (84): the difference between the two Pendulums is the cost
 of a larger observation in PPO itself (network input, VecNormalize, rollout buffer), not of the
 env's step. Also the raw env step rate without learning.
 """
@@ -25,8 +26,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 TARGET_OVERHEAD = 0.10
 
@@ -43,30 +42,28 @@ def _padded_pendulum(dim: int) -> Any:
 
 def env_factories() -> dict[str, Any]:
     import gymnasium as gym
-    from train_rl import env_kwargs_for, make_train_env
 
     import corridor_env  # noqa: F401
 
-    env_kwargs, train_kwargs = env_kwargs_for(10, 201)
     return {
         "Pendulum-v1": lambda: gym.make("Pendulum-v1"),
         "Pendulum-v1_obs84": lambda: _padded_pendulum(84),
-        "corridor_train": lambda: make_train_env(env_kwargs, train_kwargs),
+        "corridor_train": lambda: gym.make(corridor_env.RANDOM_ENV_ID),
         "corridor_default": lambda: gym.make("CorridorTracking-v0", scenario="recovery_line"),
     }
 
 
-def ppo_sps(factory: Any, timesteps: int, n_envs: int, seed: int) -> float:
+def ppo_sps(factory: Any, timesteps: int, n_envs: int, seed: int, conf_file: Path | None = None) -> float:
     """Steps/s of one PPO training run (model construction excluded)."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-    from train_rl import HYPERPARAMS
 
-    hp = json.loads(json.dumps(HYPERPARAMS["ppo"]))
+    from corridor_nmpc.training import zoo_hyperparams
+
+    kw, norm_kwargs, _ = zoo_hyperparams("ppo", conf_file)
     venv = VecNormalize(make_vec_env(factory, n_envs=n_envs, seed=seed, vec_env_cls=DummyVecEnv),
-                        gamma=hp["model"]["gamma"], **hp["normalize"])
-    kw = dict(hp["model"])
+                        gamma=kw["gamma"], **norm_kwargs)
     policy = kw.pop("policy")
     model = PPO(policy, venv, seed=seed, device="cpu", verbose=0, **kw)
     t0 = time.perf_counter()
@@ -96,7 +93,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--n-envs", type=int, default=2)
     ap.add_argument("--env-steps", type=int, default=20000)
-    ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--out", type=Path, default=None, help="directory for bench.json (default: none)")
+    ap.add_argument("--conf-file", type=Path, default=None,
+                    help="PPO hyperparameter file (default: the shipped models/hyperparams/ppo.yml)")
     args = ap.parse_args(argv)
     if args.timesteps < 1 or args.rounds < 1 or args.n_envs < 1:
         ap.error("timesteps, rounds and n-envs must be positive")
@@ -113,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
         for r in range(args.rounds):
             for name in names[r % len(names):] + names[:r % len(names)]:
                 raw[name].append(env_sps(factories[name], args.env_steps, seed=r))
-                sps[name].append(ppo_sps(factories[name], args.timesteps, args.n_envs, seed=r))
+                sps[name].append(ppo_sps(factories[name], args.timesteps, args.n_envs, seed=r,
+                                         conf_file=args.conf_file))
                 bar.update()
     med = {n: float(np.median(v)) for n, v in sps.items()}
     ref = med["Pendulum-v1"]
