@@ -11,9 +11,9 @@ env alike. Reported: median steps/s per env and the overhead ``sps(Pendulum)/sps
 (target: at most 10 %). Envs: ``train`` (the RL training env ``CorridorTrackingRandom-v0`` with its
 defaults: log-cost reward, horizon 10, robot frame, 631-sample episodes), ``default``
 (``CorridorTracking-v0`` recovery_line, horizon 20, global frame), ``Pendulum-v1`` and, as a
-control, ``Pendulum-v1`` with its observation zero-padded to the training env's size (84): the difference between the two Pendulums is the cost
-of a larger observation in PPO itself (network input, VecNormalize, rollout buffer), not of the
-env's step. Also the raw env step rate without learning.
+control, ``Pendulum-v1`` with its observation zero-padded to the training env's size (84): the
+difference between the two Pendulums is the cost of a larger observation in PPO itself (network
+input, VecNormalize, rollout buffer), not of the env's step. Also the raw env step rate without learning.
 """
 
 from __future__ import annotations
