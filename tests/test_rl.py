@@ -383,3 +383,19 @@ def test_random_curves_are_drawn_only_when_asked():
         np.testing.assert_array_equal(kappas[1:, 0], kappas[:-1, 1])
     with pytest.raises(ValueError, match="p_curve"):
         RandomTrackingEnv(p_curve=1.5)
+
+
+def test_zoo_hyperparams_outside_the_zoo(tmp_path):
+    kw, norm, n_envs = training.zoo_hyperparams("ppo", HYPERPARAMS / "ppo.yml")
+    assert n_envs == 2 and norm["norm_obs"] and kw["policy"] == "MlpPolicy"
+    assert callable(kw["learning_rate"]) and kw["learning_rate"](1.0) == pytest.approx(3e-4)
+    assert kw["learning_rate"](0.5) == pytest.approx(1.5e-4)
+    assert kw["policy_kwargs"]["net_arch"] == {"pi": [64, 64], "vf": [64, 64]}
+    assert "callback" not in kw and "n_timesteps" not in kw
+    lag, _, _ = training.zoo_hyperparams("ppo_lagrangian", HYPERPARAMS / "ppo_lagrangian.yml")
+    assert {k: v for k, v in lag.items() if k not in ("cost_limit", "lagrange_lr", "lagrange_init",
+                                                       "lagrange_max", "learning_rate")} == \
+        {k: v for k, v in kw.items() if k != "learning_rate"}  # PPO's entry plus the Lagrangian
+    (tmp_path / "bad.yml").write_text("other-env: {}\n")
+    with pytest.raises(ValueError, match="bad.yml"):
+        training.zoo_hyperparams("ppo", tmp_path / "bad.yml")
