@@ -313,10 +313,12 @@ def plot_curves(run_dir: str | Path, title: str | None = None, out: str | Path |
         ax.plot(x, c["train_return"], label="training episodes (mean of last 50)")
         ax.plot(x, c["val_return"], label="validation draws")
         ax.set_ylabel("episode return  -Σ log(1+cost)")
+        ax.set_yscale("symlog", linthresh=100.0)
         ax = axes[row, 1]
         ax.plot(x, c["train_cost"], label="training episodes")
         ax.plot(x, c["val_cost"], label="validation draws")
         ax.set_ylabel("episode cost (samples outside ±d_safe)")
+        ax.set_yscale("symlog", linthresh=10.0)
         if np.isfinite(c["lagrange"]).any():
             twin = ax.twinx()
             twin.plot(x, c["lagrange"], color="k", ls=":", label="λ")
