@@ -7,8 +7,8 @@
 # torques throw the robot metres off the path within a second. target_kl 0.02 and a linear
 # learning-rate decay (zoo syntax lin_3e-4, to 0 at n_timesteps): without them the action std shrinks
 # to ~0.02 by 0.6 M steps, the KL per update grows to 0.1-0.5 and the policy collapses (validation
-# latP95 0.019 m at 0.45 M steps, 2.2 m at 0.7 M). n_timesteps 1.5e6 is about what 50 min give;
-# the WallClockLimit callback stops training after max_minutes anyway (the machine is shared). The zoo's own
+# latP95 0.019 m at 0.45 M steps, 2.2 m at 0.7 M). n_timesteps 1.5e6 (29.5 min on the shared
+# 2 cores); the WallClockLimit callback stops training after max_minutes in any case. The zoo's own
 # EvalCallback is switched off (--eval-freq -1): ValidationCallback validates on fixed random draws
 # of the training distribution (never the test scenarios) and saves best_model.zip.
 CorridorTrackingRandom-v0:
