@@ -54,8 +54,10 @@ _REWARD_ONLY_WRAPPERS = ("corridor_env.wrappers.LogCostReward",)
 
 
 def is_model_dir(path: str | Path) -> bool:
-    """True for a directory holding a saved model (``model.zip``)."""
-    return (Path(path) / MODEL_FILE).is_file()
+    """True for a directory :meth:`RLPolicy.load` can read: a project model directory
+    (``model.zip``) or an rl-zoo3 run directory (``ENV_ID/args.yml``)."""
+    p = Path(path)
+    return (p / MODEL_FILE).is_file() or (p.is_dir() and any(p.glob(f"*/{ZOO_ARGS_FILE}")))
 
 
 def _algo_class(algo: str) -> type:

@@ -399,3 +399,9 @@ def test_zoo_hyperparams_outside_the_zoo(tmp_path):
     (tmp_path / "bad.yml").write_text("other-env: {}\n")
     with pytest.raises(ValueError, match="bad.yml"):
         training.zoo_hyperparams("ppo", tmp_path / "bad.yml")
+
+
+def test_is_model_dir_knows_both_layouts(ppo_run, ppo_dir, tmp_path):
+    from controllers.rl import is_model_dir
+
+    assert is_model_dir(ppo_run) and is_model_dir(ppo_dir) and not is_model_dir(tmp_path)
