@@ -405,3 +405,13 @@ def test_is_model_dir_knows_both_layouts(ppo_run, ppo_dir, tmp_path):
     from controllers.rl import is_model_dir
 
     assert is_model_dir(ppo_run) and is_model_dir(ppo_dir) and not is_model_dir(tmp_path)
+
+
+def test_cli_train_is_the_zoo_with_ppo_lagrangian(capsys):
+    from corridor_nmpc import cli
+
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["train", "--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "--algo" in out and "ppo_lagrangian" in out and "--env-kwargs" in out
