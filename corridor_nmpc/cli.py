@@ -409,7 +409,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``corridor-nmpc``; returns the exit status (2 for bad arguments)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if getattr(args, "command", None) == "train":
+        # everything after "train" goes to the zoo unchanged (argparse's REMAINDER does not take a
+        # leading option such as "--algo")
+        args.rest = argv[argv.index("train") + 1:]
+    elif unknown:
+        parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     if args.command is None:
         parser.print_help()
         return 2
