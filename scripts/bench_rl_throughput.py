@@ -1,4 +1,3 @@
-#!/usr/bin/env python
 """PPO training throughput against Pendulum-v1: ``corridor-nmpc bench rl`` (see ``--help``)."""
 
 import sys
