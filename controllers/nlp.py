@@ -2,16 +2,44 @@
 
 Parameter vector ``P = [X_0 (5), rows i = 0..N_p of [x, y, theta, v, omega, tau_r, tau_l]_ref]``
 (the reference rows are the observation's preview rows, :data:`corridor_env.observation.PREVIEW_COLUMNS`).
-Decision vector ``w = [tau_0..tau_{N-1} (2 each), S_0..S_{N-1} (soft only), X_1..X_N (5 each,
-multiple shooting only)]``, time-major; constraints ``g = [model defects (multiple shooting),
-corridor rows]``. The corridor rows are built by one method per variant
-(:meth:`NLPProblem._corridor_hard`, :meth:`~NLPProblem._corridor_soft`,
-:meth:`~NLPProblem._corridor_footprint`; ``standard`` has none). The policy around it (warm start,
-fallback chain, SB3 API) is :class:`controllers.nmpc.NMPCPolicy`.
+Decision vector ``w = [tau_0..tau_{N-1} (2 each), S_0..S_{N-1} (soft only), S_body,0..S_body,N-1
+(``improved_footprint`` only), X_1..X_N (5 each, multiple shooting only)]``, time-major;
+constraints ``g = [model defects (multiple shooting), corridor rows]``. The corridor rows are built
+by one method per variant (:meth:`NLPProblem._corridor_hard`, :meth:`~NLPProblem._corridor_soft`,
+:meth:`~NLPProblem._corridor_footprint`, :meth:`~NLPProblem._corridor_improved_footprint`;
+``standard`` has none). The policy around it (warm start, fallback chain, dead-time compensation,
+SB3 API) is :class:`controllers.nmpc.NMPCPolicy`.
+
+Body-footprint variants (beyond the paper, which bounds the centre only, docs/formulation.md §7):
+
+* ``footprint``: the body corners against W_aisle/2 - d_margin + S_i replace the centre corridor
+  (improved penalty on S_i). It keeps the body in but gives up centre tracking: a body at the
+  corridor edge cannot turn back without swinging a rear corner out by about (L/2) |e_psi|, and
+  within the 1 s horizon the centre moves back only v N_p T_s |e_psi| = 0.5 |e_psi| m < 0.6
+  |e_psi| m (L/2), so every return costs corner slack inside the horizon and the centre stays
+  outside d_safe (viol 43 % on the sweep's base case, 200-sample episodes).
+* ``improved_footprint``: the centre corridor [2.10] with the improved penalty (exactly the
+  ``improved`` rows and cost) AND body rows against the walls themselves, W_aisle/2 -
+  :data:`BODY_MARGIN` (0), with their own slack S_body,i and penalty: the improved penalty with
+  the linear weight raised to :data:`BODY_LAMBDA_LIN` = 1e6. This is an exact penalty: larger
+  than the multiplier the centre rows can put on a body row (the improved penalty's slope
+  lambda_lin + 2 rho S + 3 rho gamma S^2 is 1.9e5 at S = 0.05 m, a start 0.10 m off), so
+  S_body stays 0 whenever the body can stay inside at all and is only used where it cannot (a
+  start with the body already through a wall: rows i = 0, 1 are fixed by the measured state).
+  The margin d_margin stays in the centre rows (d_safe); applied to the body rows too it makes
+  them coincide with the centre rows for an aligned body and bind on every heading change near
+  the edge (measured: viol 10 % on the base case, 631 samples). Body points: the corners, and
+  :data:`BODY_EDGE_POINTS` points along each long edge (on an inner curved wall the deepest
+  point of an edge is the foot of the normal from the centre of curvature, which moves along the
+  edge with the heading error; the corners alone let the body 11 mm through on the recovery
+  circle); with 0.3 m spacing the depth error is at most 0.15^2 / (2 (R - W_aisle/2)) = 8 mm on
+  the R = 2 m circle, exact on straight walls. Per side the maximum of the points is taken
+  smoothly, nested (conservative by at most 1 mm per nesting, :data:`FOOTPRINT_SMOOTHING`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,7 +57,13 @@ ROW = ROW_SIZE  # one reference sample in P and in the observation: state, then 
 if ROW != STATE_DIM + ACTION_DIM:  # P's reference rows are the observation's preview rows
     raise RuntimeError(f"PREVIEW_COLUMNS ({ROW}) must be the state and the input "
                        f"({STATE_DIM} + {ACTION_DIM})")
-FOOTPRINT_SMOOTHING = 1e-3  # m, smooth corner maximum of the ``footprint`` variant
+FOOTPRINT_SMOOTHING = 1e-3  # m, smooth corner maximum of the footprint variants
+#: ``improved_footprint``: the body rows' bound is the wall itself, W_aisle/2 - BODY_MARGIN (m).
+BODY_MARGIN = 0.0
+#: ``improved_footprint``: linear weight of the body slack (an exact penalty, see the module doc).
+BODY_LAMBDA_LIN = 1e6
+#: ``improved_footprint``: body points per long edge between the corners (0.3 m apart on 1.2 m).
+BODY_EDGE_POINTS = 3
 
 
 def _shift_index(blocks: list[tuple[int, int, int]], n: int) -> np.ndarray:
@@ -81,6 +115,8 @@ class NLPProblem:
             cor = self._corridor_hard()
         elif s.variant == "footprint":
             cor = self._corridor_footprint()
+        elif s.variant == "improved_footprint":
+            cor = self._corridor_improved_footprint()
         elif s.soft:
             cor = self._corridor_soft()
         else:  # standard: no corridor
@@ -105,6 +141,14 @@ class NLPProblem:
         if s.soft:
             self._S = ca.SX.sym("S", N)
             self._parts.append(self._S)
+            self._blocks.append((off, N, 1))
+            self._lbw.append(np.zeros(N))
+            self._ubw.append(np.full(N, np.inf))
+            off += N
+        self._S_body = None
+        if s.variant == "improved_footprint":  # the body rows' own slacks
+            self._S_body = ca.SX.sym("S_body", N)
+            self._parts.append(self._S_body)
             self._blocks.append((off, N, 1))
             self._lbw.append(np.zeros(N))
             self._ubw.append(np.full(N, np.inf))
@@ -147,6 +191,12 @@ class NLPProblem:
         if self._S is not None:
             for i in range(N):
                 J += s.penalty(self._S[i])
+        self.body_penalty = None
+        if self._S_body is not None:
+            assert s.penalty is not None
+            self.body_penalty = dataclasses.replace(s.penalty, lambda_lin=BODY_LAMBDA_LIN)
+            for i in range(N):
+                J += self.body_penalty(self._S_body[i])
         return J
 
     def _lateral_errors(self) -> None:
@@ -186,32 +236,62 @@ class NLPProblem:
             g += [e_lat[i] - S[i], -e_lat[i] - S[i]]
         return _Corridor(g, [-np.inf] * (2 * N), [d] * (2 * N), (2, N))
 
-    def _corridor_footprint(self) -> _Corridor:
-        """``footprint`` (beyond the paper): the body corners within W_aisle/2 - d_margin + S_i."""
-        # The body corners' offsets from the centreline (osculating-circle walls at reference i,
-        # corridor_env.footprint.aisle_offset) within W_aisle/2 - d_margin + S_i, one slack per
-        # step, the improved penalty. For |e_psi| < 90 deg only the two left corners can reach the
-        # left wall (and the right ones the right wall); their maximum is taken smoothly,
-        # max(a, b) <= (a + b)/2 + sqrt(((a - b)/2)^2 + eps^2) <= max + eps, so there are two
-        # smooth rows per step, as for the centre line (eight corner rows made degenerate QPs for
-        # sqpmethod/qrqp). eps = 1 mm makes the rows conservative by <= 1 mm.
-        p, N, X, ref, S = self.settings.params, self.N, self._X, self._ref, self._S
-        assert S is not None
-        bound = 0.5 * p.aisle_width - p.safety_margin
+    def _body_rows(self, edge_points: int) -> list[Any]:
+        """Per step i, two smooth rows: the largest offset of the body's left points towards the
+        left wall and of its right points towards the right wall (osculating-circle walls at
+        reference i, corridor_env.footprint.aisle_offset); points: the corners, plus
+        ``edge_points`` along each long edge. For |e_psi| < 90 deg only the left points can reach
+        the left wall (and the right ones the right wall). The maximum is smooth and nested,
+        max(a, b) <= (a + b)/2 + sqrt(((a - b)/2)^2 + eps^2) <= max + eps, so there are two rows
+        per step as for the centre line (eight corner rows made degenerate QPs for
+        sqpmethod/qrqp); eps = 1 mm, conservative by <= eps per nesting."""
+        p, N, X, ref = self.settings.params, self.N, self._X, self._ref
         eps2 = FOOTPRINT_SMOOTHING ** 2
-        g: list[Any] = []
+        rows: list[Any] = []
         for i in range(N):
             v_r, w_r = ref[i][3], ref[i][4]
             kappa = w_r * v_r / (v_r * v_r + 1e-9)  # omega_ref / v_ref, safe at v_ref = 0
             off = [aisle_offset(cx - ref[i][0], cy - ref[i][1], self._headings[i], kappa,
                                 ca.cos, ca.sin, ca.sqrt)
                    for cx, cy in body_points(X[i][0], X[i][1], X[i][2], p.robot_length,
-                                             p.robot_width, ca.cos, ca.sin)]
-            left = (off[0], off[3])                # front-left, rear-left (CORNER_SIGNS order)
-            right = (-off[1], -off[2])             # front-right, rear-right, towards the right
-            for a, b in (left, right):
-                g.append(0.5 * (a + b) + ca.sqrt(0.25 * (a - b) ** 2 + eps2) - S[i])
+                                             p.robot_width, ca.cos, ca.sin, per_edge=edge_points)]
+            left = [off[0], off[3]]                # front-left, rear-left (CORNER_SIGNS order)
+            right = [-off[1], -off[2]]             # front-right, rear-right, towards the right
+            # body_points' edge points: edge 1 (front-right -> rear-right) and 3 (rear-left -> front-left)
+            right += [-off[4 + edge_points + j] for j in range(edge_points)]
+            left += [off[4 + 3 * edge_points + j] for j in range(edge_points)]
+            for side in (left, right):
+                m = side[0]
+                for c in side[1:]:
+                    m = 0.5 * (m + c) + ca.sqrt(0.25 * (m - c) ** 2 + eps2)
+                rows.append(m)
+        return rows
+
+    def _corridor_footprint(self) -> _Corridor:
+        """``footprint`` (beyond the paper, module doc): the body corners within
+        W_aisle/2 - d_margin + S_i, in place of the centre corridor; the improved penalty."""
+        p, N, S = self.settings.params, self.N, self._S
+        assert S is not None
+        bound = 0.5 * p.aisle_width - p.safety_margin
+        body = self._body_rows(0)
+        g = [body[2 * i + j] - S[i] for i in range(N) for j in range(2)]
         return _Corridor(g, [-np.inf] * (2 * N), [bound] * (2 * N), (2, N))
+
+    def _corridor_improved_footprint(self) -> _Corridor:
+        """``improved_footprint`` (beyond the paper, module doc): the soft centre corridor [2.10]
+        |e_lat,i| <= d_safe + S_i and the body rows <= W_aisle/2 - BODY_MARGIN + S_body,i, four
+        rows per step."""
+        p, N, d, S, SB = self.settings.params, self.N, self.settings.params.d_safe, self._S, self._S_body
+        assert S is not None and SB is not None
+        bound = 0.5 * p.aisle_width - BODY_MARGIN
+        body = self._body_rows(BODY_EDGE_POINTS)
+        g: list[Any] = []
+        for i in range(N):
+            e = self._e_lat[i]
+            g += [e - S[i], -e - S[i], body[2 * i] - SB[i], body[2 * i + 1] - SB[i]]
+        self._body_excess = ca.Function("body_excess", [ca.vertcat(*self._parts), self._P],
+                                        [ca.vertcat(*body) - bound])
+        return _Corridor(g, [-np.inf] * (4 * N), [d, d, bound, bound] * N, (4, N))
 
     # ------------------------------------------------------------------ functions
     def _build(self, J: Any, cor: _Corridor) -> None:
@@ -268,6 +348,9 @@ class NLPProblem:
             # slacks that make the guess feasible: S_i = max(0, |e_lat,i| - d_safe)
             e = self.lateral(w, P).full().ravel()
             w[ACTION_DIM * N:ACTION_DIM * N + N] = np.maximum(np.abs(e) - p.d_safe, 0.0)
+        if self._S_body is not None:  # S_body,i = max(0, body rows - bound)
+            r = self._body_excess(w, P).full().ravel().reshape(N, 2).max(axis=1)
+            w[ACTION_DIM * N + N:ACTION_DIM * N + 2 * N] = np.maximum(r, 0.0)
         return w
 
     def fixed_lateral_errors(self, P: np.ndarray) -> tuple[float, float]:

@@ -39,6 +39,13 @@ Failure handling (never an exception, NaN or out-of-bounds action mid-episode), 
   reference feed-forward torque tau_ref,0 (``"feedforward"``), clipped to the torque bounds. A
   non-finite observation gives zero torque (``"zero"``).
 
+Dead-time compensation (``input_delay=d``, beyond the paper; 0 by default): a command sent at
+step k acts at k + d (the plant's ``input_delay`` effect). The policy keeps, per env index, the d
+torques it sent and the plant has not applied yet (:meth:`NMPCPolicy.pending_inputs`; zeros after
+``reset``/``episode_start``, as the plant's delay buffer), predicts X_{k+d} through them with the
+nominal model [1.19] (``corridor_env.dynamics.step``), and solves from it against the reference
+rows d .. d + N_p of the preview (so the env's preview horizon must be >= N_p + d).
+
 Every fallback and every IPOPT retry is logged at DEBUG level (status and source).
 ``predicted_inputs()`` / ``last_solution()`` return the plan that was applied (main solve, soft
 fallback or shifted previous plan), None after a feed-forward or zero-torque step.
@@ -58,12 +65,21 @@ from controllers._api import PolicyInfo, as_batch, finish, policy_info
 from controllers.nlp import FOOTPRINT_SMOOTHING, ROW, NLPProblem
 from controllers.nmpc_settings import NMPCSettings, settings_from_env
 from controllers.solvers import SolverOptions
-from corridor_env.dynamics import ACTION_DIM, STATE_DIM
+from corridor_env.dynamics import ACTION_DIM, STATE_DIM, step
 from corridor_env.observation import decode_global, obs_size
+from corridor_env.params import is_integer
 
 __all__ = ["FOOTPRINT_SMOOTHING", "NLPProblem", "NMPCPolicy"]
 
 logger = logging.getLogger(__name__)
+
+
+def check_input_delay(value: Any) -> int:
+    """A validated dead time in samples: a non-negative integer (numpy integers accepted, bools
+    rejected); ValueError naming ``input_delay`` otherwise."""
+    if not is_integer(value) or value < 0:
+        raise ValueError(f"input_delay must be a non-negative integer (samples) or 'env', got {value!r}")
+    return int(value)
 
 
 @dataclass
@@ -108,12 +124,19 @@ class NMPCPolicy:
     the schema is :class:`controllers._api.PolicyInfo`.
     """
 
-    def __init__(self, settings: NMPCSettings, obs_horizon: int | None = None) -> None:
+    def __init__(self, settings: NMPCSettings, obs_horizon: int | None = None,
+                 input_delay: int = 0) -> None:
         self.settings = settings
-        self.obs_horizon = settings.horizon if obs_horizon is None else int(obs_horizon)
-        if self.obs_horizon < settings.horizon:
+        self.input_delay = d = check_input_delay(input_delay)
+        self.obs_horizon = settings.horizon + d if obs_horizon is None else int(obs_horizon)
+        if self.obs_horizon < settings.horizon + d:
+            if d:
+                raise ValueError(f"input_delay={d} needs a preview of horizon + input_delay = "
+                                 f"{settings.horizon + d} rows after the current one, obs_horizon is "
+                                 f"{self.obs_horizon} (make the env with horizon={settings.horizon + d})")
             raise ValueError(f"obs_horizon ({self.obs_horizon}) must be >= the NMPC horizon "
                              f"({settings.horizon})")
+        self._pending: dict[int, np.ndarray] = {}  # per env index: the d torques sent, not applied yet
         self.obs_dim = obs_size("global", self.obs_horizon)
         self.problem = NLPProblem(settings)
         self._extra: dict[str, NLPProblem] = {}  # lazily built: "ipopt" retry, "soft" fallback
@@ -125,8 +148,15 @@ class NMPCPolicy:
 
     @classmethod
     def from_env(cls, env: Any, variant: str = "improved", solver: str = "sqp",
-                 **overrides: Any) -> NMPCPolicy:
+                 input_delay: int | str = 0, **overrides: Any) -> NMPCPolicy:
         """Controller for ``env`` (its model parameters, horizon, paper parameter set).
+
+        ``input_delay``: the dead time to compensate, in samples (module doc). 0 by default: the
+        paper's controllers assume none, and a real controller is told its delay, it does not read
+        it off the plant. ``"env"`` takes the env's fixed ``input_delay`` plant effect (ValueError
+        if the env draws it from a range). With a delay d the NMPC horizon defaults to the env's
+        preview horizon minus d: make the env with ``horizon=20 + d`` to keep the paper's
+        N_p = 20; an explicit ``horizon`` needs ``horizon + d <= `` the env's.
 
         Overrides: ``horizon`` (<= the env's), ``Q``, ``R``, ``Q_T``, ``rho_base``, ``gamma``,
         ``lambda_lin`` (soft variants), ``shooting``, ``max_iter``, ``tol``, ``qpsol``, ``jit``.
@@ -135,7 +165,27 @@ class NMPCPolicy:
         if getattr(base, "obs_frame", None) != "global":
             raise ValueError(f"obs_frame must be 'global' for NMPCPolicy, got "
                              f"{getattr(base, 'obs_frame', None)!r}")
-        return cls(settings_from_env(env, variant, solver, **overrides), obs_horizon=base.horizon)
+        if isinstance(input_delay, str):
+            if input_delay != "env":
+                raise ValueError(f"input_delay must be a non-negative integer or 'env', got {input_delay!r}")
+            env_delay = base.plant_effects.input_delay
+            if isinstance(env_delay, tuple):
+                raise ValueError(f"input_delay='env' needs a fixed delay, but the env draws it from "
+                                 f"{env_delay}; pass the delay to compensate as an integer")
+            input_delay = env_delay
+        d = check_input_delay(input_delay)
+        if d:
+            if "horizon" not in overrides:
+                if base.horizon - d < 2:
+                    raise ValueError(f"input_delay={d} leaves an NMPC horizon of {base.horizon - d} in "
+                                     f"the env's preview of {base.horizon} rows; make the env with "
+                                     f"horizon={20 + d}")
+                overrides["horizon"] = base.horizon - d
+            elif is_integer(overrides["horizon"]) and overrides["horizon"] + d > base.horizon:
+                raise ValueError(f"input_delay={d} with horizon={overrides['horizon']} needs the env's "
+                                 f"preview horizon >= {overrides['horizon'] + d}, got {base.horizon}")
+        return cls(settings_from_env(env, variant, solver, **overrides), obs_horizon=base.horizon,
+                   input_delay=d)
 
     @property
     def variant(self) -> str:
@@ -144,13 +194,15 @@ class NMPCPolicy:
 
     # ------------------------------------------------------------------ SB3 API
     def reset(self, index: int | None = None) -> None:
-        """Forget the warm start of one env index (or of all)."""
+        """Forget the warm start (and the pending inputs) of one env index, or of all."""
         if index is None:
             self._memory.clear()
             self._solutions.clear()
+            self._pending.clear()
         else:
             self._memory.pop(int(index), None)
             self._solutions.pop(int(index), None)
+            self._pending.pop(int(index), None)
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
@@ -170,6 +222,11 @@ class NMPCPolicy:
             a0, a1 = float(tau[0]) / self._limit, float(tau[1]) / self._limit
             actions[i, 0] = min(max(a0, -1.0), 1.0)
             actions[i, 1] = min(max(a1, -1.0), 1.0)
+            if self.input_delay:  # the torque the env applies d samples from now (as the env computes it)
+                q = self._pending_inputs(i)
+                q[:-1] = q[1:]
+                q[-1, 0] = float(actions[i, 0]) * self._limit
+                q[-1, 1] = float(actions[i, 1]) * self._limit
             infos.append(info)
         action, self.last_info = finish(actions, infos, single)
         return action, state
@@ -202,16 +259,40 @@ class NMPCPolicy:
         w = self._solutions.get(index)
         return None if w is None else w.copy()
 
+    def pending_inputs(self, index: int = 0) -> np.ndarray:
+        """The ``input_delay`` torques (N·m, shape (d, 2), oldest first) sent to env ``index`` and
+        not applied yet; the plant applies row 0 at the next step. Zeros after a reset (the
+        plant's delay buffer starts with zero torque)."""
+        return self._pending_inputs(index).copy()
+
     # ------------------------------------------------------------------ internals
+    def _pending_inputs(self, index: int) -> np.ndarray:
+        q = self._pending.get(index)
+        if q is None:
+            q = self._pending[index] = np.zeros((self.input_delay, ACTION_DIM))
+        return q
+
     def _act(self, obs: np.ndarray, index: int) -> tuple[np.ndarray, PolicyInfo]:
         """Parameters from a global observation: X_0 = [0, 0, theta, v, omega], the preview rows
-        with theta added to their dtheta (see the module doc), then the solve."""
-        theta, v, omega, rows = decode_global(obs, self.settings.horizon + 1)
+        with theta added to their dtheta (see the module doc), then the solve. With an input
+        delay d: X_0 = the state predicted through the d pending inputs (in the same frame,
+        position relative to the robot), the preview rows d .. d + N_p moved to that position."""
+        d = self.input_delay
+        theta, v, omega, rows = decode_global(obs, self.settings.horizon + 1 + d)
         P = self._P
         P[0] = 0.0
         P[1] = 0.0
-        P[2], P[3], P[4] = theta, v, omega
-        P[STATE_DIM:] = rows.ravel()
+        if d == 0:
+            P[2], P[3], P[4] = theta, v, omega
+            P[STATE_DIM:] = rows.ravel()
+        else:
+            X = np.array([0.0, 0.0, theta, v, omega])
+            for tau in self._pending_inputs(index):
+                X = step(X, tau, self.settings.params)  # the nominal model [1.19]
+            P[2], P[3], P[4] = X[2], X[3], X[4]
+            P[STATE_DIM:] = rows[d:].ravel()
+            P[STATE_DIM::ROW] -= X[0]
+            P[STATE_DIM + 1::ROW] -= X[1]
         P[STATE_DIM + 2::ROW] += theta
         return self._solve_params(P, index)
 

@@ -26,7 +26,10 @@ class NMPCSettings:
 
     Attributes:
         variant: one of ``standard``, ``hard``, ``soft_fixed``, ``soft_no_adaptive``, ``improved``,
-            or ``footprint`` (beyond the paper: body corners against the walls, ``improved`` penalty).
+            or one of ``corridor_env.costs.EXTRA_VARIANTS`` (beyond the paper, ``improved``
+            penalty: ``footprint``, body corners against the walls in place of the centre
+            corridor; ``improved_footprint``, the centre corridor and body rows against the walls,
+            see :mod:`controllers.nlp`).
         params: the prediction model's robot parameters (the env's own).
         weights: Q, R, Q_T of the cost [2.3].
         penalty: slack penalty [2.11-2.13] for the soft variants, ``None`` for standard/hard.
@@ -70,7 +73,7 @@ class NMPCSettings:
 
     @property
     def soft(self) -> bool:
-        """True for the slack-softened corridor variants (``footprint`` included)."""
+        """True for the slack-softened corridor variants (the footprint variants included)."""
         return self.variant in _SOFT
 
     @property
@@ -94,7 +97,7 @@ def settings_from_env(env: Any, variant: str = "improved", solver: str = "sqp",
     if unknown:
         raise ValueError(f"unknown override(s) {unknown}; valid overrides: {list(OVERRIDES)}")
     pset = base.parameter_set
-    penalty = pset.penalty("improved" if variant == "footprint" else variant)
+    penalty = pset.penalty("improved" if variant in EXTRA_VARIANTS else variant)
     pen_kw = {k: overrides[k] for k in _PENALTY_FIELDS if k in overrides}
     if pen_kw:
         if penalty is None:

@@ -19,8 +19,10 @@ from corridor_env.params import check_choice, is_real
 VARIANTS: tuple[str, ...] = ("standard", "hard", "soft_fixed", "soft_no_adaptive", "improved")
 SOFT_VARIANTS: tuple[str, ...] = ("soft_fixed", "soft_no_adaptive", "improved")
 #: Variants beyond the paper: ``footprint`` softens the body corners against the aisle walls
-#: (``W_aisle/2 - d_margin``) with the ``improved`` penalty, instead of the centre line.
-EXTRA_VARIANTS: tuple[str, ...] = ("footprint",)
+#: (``W_aisle/2 - d_margin``) with the ``improved`` penalty, instead of the centre line;
+#: ``improved_footprint`` keeps the ``improved`` centre corridor and adds body rows against the
+#: walls with their own, exact-penalty slack (controllers.nlp).
+EXTRA_VARIANTS: tuple[str, ...] = ("footprint", "improved_footprint")
 #: Every NMPC variant of the project, the paper's five first: the one list the controllers, the
 #: registry, the evaluation and the sweeps use.
 NMPC_VARIANTS: tuple[str, ...] = VARIANTS + EXTRA_VARIANTS

@@ -173,3 +173,75 @@ def test_footprint_variant_keeps_the_body_in_where_improved_swings_a_corner_out(
     assert circle_wall_clearance(X, (path.cx, path.cy), path.radius, P) >= 0   # aligned: clear
     assert fp.metrics["clearance_min"] >= -FOOTPRINT_SMOOTHING
     assert all(i["success"] for i in fp.log.policy_info)
+
+
+def test_improved_footprint_keeps_the_body_in_and_the_centre_on_the_path():
+    """A start with a corner 9 mm through the wall, heading back in. ``improved`` swings the rear
+    corner further out; ``footprint`` keeps the body in but its centre never returns within
+    d_safe; ``improved_footprint`` has the body through only at k = 0 and 1 (fixed by the
+    measured state: the inputs first move the heading at k = 2) and brings the centre back."""
+    from controllers import NMPCPolicy
+    from corridor_env.runner import run_episode
+
+    env = CorridorTrackingEnv("recovery_line", n_samples=100)
+    start = {"initial_lateral_error": 0.08, "initial_heading_error": -0.05}
+    res = {v: run_episode(env, NMPCPolicy.from_env(env, variant=v), options=start)
+           for v in ("improved", "footprint", "improved_footprint")}
+    clear = {v: r.log.wall_clearance for v, r in res.items()}
+    assert clear["improved_footprint"][0] < 0                        # the start is through the wall
+    assert np.all(clear["improved_footprint"][2:] >= 0)
+    assert clear["improved"][2:].min() < clear["improved"][0]        # improved swings it further out
+    d_safe = P.d_safe
+    assert np.all(np.abs(res["footprint"].log.e_lat) > d_safe)      # footprint: never back inside
+    fp = res["improved_footprint"]
+    assert np.all(np.abs(fp.log.e_lat[-50:]) <= d_safe)
+    assert fp.metrics["viol_pct"] < 0.5 * res["footprint"].metrics["viol_pct"]
+    assert all(i["success"] for i in fp.log.policy_info)
+
+
+def test_improved_footprint_inner_wall_of_the_circle():
+    """Recovery circle (start 0.10 m towards the centre: the inner edge touches the inner wall).
+    On an inner wall the deepest body point is on the long edge, not a corner: with the edge
+    points the body stays within their sampling error (0.15 m to the nearest point:
+    0.15² / (2 (R - W_aisle/2)) = 8 mm) plus the smoothing, where ``improved`` goes 70 mm
+    through; the centre still recovers into the corridor."""
+    from controllers import NMPCPolicy
+    from controllers.nlp import BODY_EDGE_POINTS, FOOTPRINT_SMOOTHING
+    from corridor_env.runner import run_episode
+
+    env = CorridorTrackingEnv("recovery_circle", n_samples=120)
+    spacing = P.robot_length / (BODY_EDGE_POINTS + 1)
+    tol = (spacing / 2) ** 2 / (2 * (env.path.radius - P.aisle_width / 2)) + FOOTPRINT_SMOOTHING
+    imp = run_episode(env, NMPCPolicy.from_env(env, variant="improved"), seed=0)
+    fp = run_episode(env, NMPCPolicy.from_env(env, variant="improved_footprint"), seed=0)
+    assert imp.metrics["clearance_min"] < -5 * tol
+    assert fp.metrics["clearance_min"] >= -tol
+    assert np.all(np.abs(fp.log.e_lat[-60:]) <= P.d_safe)
+
+
+def test_improved_footprint_nlp_layout():
+    """Centre rows and body rows, each with their own slack; the body slack's exact penalty."""
+    from controllers.nlp import BODY_EDGE_POINTS, BODY_LAMBDA_LIN, FOOTPRINT_SMOOTHING, NLPProblem
+    from controllers.nmpc_settings import settings_from_env
+    from corridor_env.costs import EXTRA_VARIANTS, NMPC_VARIANTS
+
+    assert "improved_footprint" in EXTRA_VARIANTS and "improved_footprint" in NMPC_VARIANTS
+    env = CorridorTrackingEnv("recovery_line", n_samples=10)
+    s = settings_from_env(env, "improved_footprint")
+    prob = NLPProblem(s)
+    N = s.horizon
+    assert prob.n_w == 2 * N + 2 * N and prob.n_g == 4 * N
+    assert np.allclose(prob.ubg, [P.d_safe, P.d_safe, P.aisle_width / 2, P.aisle_width / 2] * N)
+    assert prob.body_penalty.lambda_lin == BODY_LAMBDA_LIN
+    assert prob.body_penalty.rho_base == s.penalty.rho_base and prob.body_penalty.gamma == s.penalty.gamma
+    # the body rows against a hand-computed pose: aligned, centre 0.08 m left -> left side 0.58 m
+    P0 = np.zeros(prob.n_p)
+    P0[:5] = [0.0, 0.08, 0.0, 0.5, 0.0]
+    rows = P0[5:].reshape(N + 1, 7)
+    rows[:, 0] = 0.025 * np.arange(N + 1)
+    rows[:, 3] = 0.5
+    w = prob.initial_guess(P0)
+    g = prob.constraints(w, P0).full().ravel()
+    S_body0 = w[3 * N]
+    # nested smooth maximum of the 2 + BODY_EDGE_POINTS left points: max <= row <= max + (n - 1) eps
+    assert 0.58 <= g[2] + S_body0 <= 0.58 + (1 + BODY_EDGE_POINTS) * FOOTPRINT_SMOOTHING
