@@ -352,8 +352,11 @@ def evaluate(
     else:
         from joblib import Parallel, delayed
 
-        it = Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
-            delayed(_run_task)(c, label, *resolved[label], int(seed), keep_series) for c, label in tasks)
+        jobs = [delayed(_run_task)(c, label, *resolved[label], int(seed), keep_series) for c, label in tasks]
+        try:
+            it = Parallel(n_jobs=n_jobs, return_as="generator_unordered")(jobs)
+        except ValueError:  # a backend without generators (ray): results when all are done
+            it = Parallel(n_jobs=n_jobs, return_as="list")(jobs)
     if progress:
         from tqdm import tqdm
 

@@ -14,7 +14,16 @@ e_psi,0 ~ U(±0.05 rad) and the plant's random effects from the env's RNG, the s
 controller, so comparisons are paired. The controllers keep the nominal model [1.19].
 
 Episodes run through :func:`corridor_env.evaluation.evaluate` (one evaluation path for the whole
-project), one joblib task per (condition, controller), on joblib's current backend.
+project), one joblib task per (condition, controller), on joblib's current backend; :func:`backend`
+selects it: ``loky`` (local processes), ``dask`` (a ``distributed`` scheduler at an address, or a
+``LocalCluster`` of worker processes on the loopback interface when none is given) or ``ray`` (a
+Ray cluster at an address, or a local Ray instance). Every backend runs the same tasks with the
+same seeds, so the numbers are identical (tested); only the timing metrics differ.
+
+Dead-time compensated controllers: ``nmpc_<variant>_dc`` (:data:`DC_SUFFIX`) is
+``NMPCPolicy.from_env(env, variant, input_delay="env", horizon=20)`` on an env whose preview
+horizon is ``20 + max delay of the sweep``; it runs on the ``delay`` axis only (elsewhere the
+delay is 0 and it is the plain variant).
 Statistics: :func:`corridor_env.metrics.summarise` (sample std; bootstrap intervals for the
 metrics bounded below, a Student-t interval for the signed clearance). Tables and plots:
 :mod:`corridor_env.report`.
@@ -23,7 +32,10 @@ metrics bounded below, a Student-t interval for the signed clearance). Tables an
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping, Sequence
+import logging
+import os
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,12 +43,21 @@ from typing import Any
 from corridor_env.evaluation import Case, EvaluationResult, PolicySpec, evaluate
 from corridor_env.metrics import BOUNDED_KEYS, summarise
 
+logger = logging.getLogger(__name__)
+
 IC_RANGE = (0.10, 0.05)
 BASE_SCENARIO = "recovery_line"
 AXES = ("payload", "disturbance", "delay", "noise", "speed", "aisle")
 METRICS = ("latP95", "latMax", "lonP95", "psiP95", "viol_pct", "collision_pct", "clearance_min",
            "body_collision_pct", "t_ms", "recovery_s", "fallback_pct")
 TABLE_METRICS = ("latP95", "viol_pct", "clearance_min", "body_collision_pct", "collision_pct", "t_ms")
+#: Metrics that are wall-clock timings (differ between runs and backends; everything else is exact).
+TIMING_METRICS = ("t_ms",)
+BACKENDS = ("loky", "dask", "ray")
+#: Controller-name suffix of the dead-time compensated NMPC variants (module doc).
+DC_SUFFIX = "_dc"
+#: The paper's N_p, kept by the compensated variants (their env previews N_p + delay samples).
+DC_HORIZON = 20
 
 
 @dataclass(frozen=True)
@@ -102,13 +123,108 @@ def conditions(quick: bool = False, axes: Sequence[str] | None = None) -> list[C
     return c
 
 
+def max_delay(conds: Sequence[Condition]) -> int:
+    """The largest fixed input delay of the conditions (samples)."""
+    return max([int(c.env_kwargs.get("input_delay", 0)) for c in conds] + [0])
+
+
+def dc_spec(name: str, conds: Sequence[Condition]) -> PolicySpec:
+    """The :class:`PolicySpec` of a dead-time compensated name ``nmpc_<variant>_dc``."""
+    base = name.removesuffix(DC_SUFFIX)
+    return PolicySpec(base, env_kwargs={"horizon": DC_HORIZON + max_delay(conds)},
+                      overrides={"input_delay": "env", "horizon": DC_HORIZON})
+
+
 def run_sweep(conds: Sequence[Condition], controllers: Mapping[str, str | PolicySpec | Any],
               seeds: Sequence[int], n_samples: int | None = None, n_jobs: int = -1,
               progress: bool = True) -> EvaluationResult:
-    """Every (unique condition, controller) cell through :func:`evaluate`, series dropped."""
+    """Every (unique condition, controller) cell through :func:`evaluate`, series dropped.
+
+    A controller given as a ``*_dc`` name (:data:`DC_SUFFIX`) is resolved by :func:`dc_spec` and
+    runs on the conditions of the ``delay`` axis only."""
     unique = list({c.signature: c for c in reversed(list(conds))}.values())[::-1]
     cases = [c.case(seeds, n_samples) for c in unique]
-    return evaluate(dict(controllers), cases, n_jobs=n_jobs, seed=0, progress=progress, keep_series=False)
+    policies = {label: dc_spec(v, conds) if isinstance(v, str) and v.endswith(DC_SUFFIX) else v
+                for label, v in controllers.items()}
+    dc = [label for label, v in controllers.items() if isinstance(v, str) and v.endswith(DC_SUFFIX)]
+    only = None
+    if dc:
+        delay_sigs = {c.signature for c in conds if c.axis == "delay"}
+        plain = [label for label in controllers if label not in dc]
+        only = {case.name: plain + (dc if case.name in delay_sigs else []) for case in cases}
+    return evaluate(policies, cases, n_jobs=n_jobs, seed=0, progress=progress, keep_series=False,
+                    only=only)
+
+
+@contextmanager
+def backend(name: str = "loky", address: str | None = None, n_workers: int | None = None
+            ) -> Iterator[Any]:
+    """The joblib backend the sweep's tasks run on (module doc); yields the cluster client
+    (``dask``), the Ray context (``ray``) or None (``loky``).
+
+    ``address``: a ``distributed`` scheduler (``tcp://host:8786``) for ``dask``, a Ray cluster
+    (``ray://host:10001`` or ``host:6379``, or ``auto``) for ``ray``; None starts a local one with
+    ``n_workers`` single-threaded worker processes (default: the CPU count) on the loopback
+    interface, stopped on exit. Needs the ``cluster`` extra (``pip install 'corridor-nmpc[cluster]'``)
+    for dask and ray: ImportError naming it otherwise."""
+    import joblib
+
+    if name not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
+    if address is not None and (not isinstance(address, str) or not address):
+        raise ValueError(f"address must be a non-empty string or None, got {address!r}")
+    if address is not None and name == "loky":
+        raise ValueError("address applies to the dask and ray backends, not to loky")
+    if n_workers is not None and (isinstance(n_workers, bool) or not isinstance(n_workers, int)
+                                  or n_workers < 1):
+        raise ValueError(f"n_workers must be a positive integer or None, got {n_workers!r}")
+    workers = n_workers or os.cpu_count() or 1
+    if name == "loky":
+        with joblib.parallel_config(backend="loky"):
+            yield None
+        return
+    if name == "dask":
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError as exc:
+            raise ImportError("backend 'dask' needs dask[distributed]: "
+                              "pip install 'corridor-nmpc[cluster]'") from exc
+        cluster = None
+        if address is None:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address=None)
+            address = cluster.scheduler_address
+        client = Client(address)
+        logger.info("dask scheduler %s, %d workers", address, len(client.scheduler_info()["workers"]))
+        try:
+            with joblib.parallel_config(backend="dask"):
+                yield client
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        return
+    try:
+        import ray
+        from ray.util.joblib import register_ray
+    except ImportError as exc:
+        raise ImportError("backend 'ray' needs ray: pip install 'corridor-nmpc[cluster]'") from exc
+    started = not ray.is_initialized()
+    if started:
+        kw: dict[str, Any] = {"address": address, "log_to_driver": False}
+        if address is None:
+            kw.update(num_cpus=workers, include_dashboard=False)
+        ctx = ray.init(**kw)
+    else:
+        ctx = None
+    register_ray()
+    logger.info("ray cluster %s", address or "local")
+    try:
+        with joblib.parallel_config(backend="ray"):
+            yield ctx
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def aggregate(result: EvaluationResult, conds: Sequence[Condition]) -> tuple[list[dict[str, Any]],
@@ -119,6 +235,8 @@ def aggregate(result: EvaluationResult, conds: Sequence[Condition]) -> tuple[lis
     for c in conds:
         for label in result.labels:
             recs = result.records(c.signature, label)
+            if not recs:  # a controller run on some axes only (the *_dc ones)
+                continue
             metrics = []
             for r in recs:
                 m = dict(r.metrics)

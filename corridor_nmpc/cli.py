@@ -246,13 +246,27 @@ def _add_robustness(sub: Any) -> None:
                    help="only rewrite robustness.md and the plots from OUT/robustness.json")
     p.add_argument("--backend", default="loky", choices=("loky", "dask", "ray"),
                    help="joblib backend (dask/ray: a cluster engine, see README)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="--backend dask: the distributed scheduler, e.g. tcp://10.0.0.5:8786 "
+                   "(default: a LocalCluster of --n-jobs worker processes on 127.0.0.1)")
+    p.add_argument("--address", default=None, metavar="ADDRESS",
+                   help="--backend ray: the Ray cluster, e.g. ray://10.0.0.5:10001 or auto "
+                   "(default: a local Ray instance with --n-jobs CPUs)")
     p.set_defaults(func=_robustness)
 
 
 def _robustness(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from controllers.registry import KANAYAMA_NAMES, NMPC_NAMES, shipped_models
     from controllers.rl import is_model_dir
-    from corridor_env.sweep import IC_RANGE, aggregate, conditions, run_sweep, write_outputs
+    from corridor_env.sweep import (
+        DC_SUFFIX,
+        IC_RANGE,
+        aggregate,
+        backend,
+        conditions,
+        run_sweep,
+        write_outputs,
+    )
 
     if args.replot:
         path = args.out / "robustness.json"
@@ -268,6 +282,11 @@ def _robustness(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
     else:
         rl = {k: str(v) for k, v in shipped_models().items()}
     known = list(NMPC_NAMES) + ["kanayama"] + list(KANAYAMA_NAMES)[1:] + list(rl)
+    known += [n + DC_SUFFIX for n in NMPC_NAMES]  # dead-time compensated, on the delay axis
+    if args.scheduler is not None and args.backend != "dask":
+        parser.error("--scheduler: applies to --backend dask only")
+    if args.address is not None and args.backend != "ray":
+        parser.error("--address: applies to --backend ray only")
     if args.quick:
         default = ["nmpc_improved", "nmpc_footprint", "kanayama"]
     else:
@@ -286,13 +305,18 @@ def _robustness(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
     policies = {n: rl[n] if n in rl else n for n in names}
     seeds = list(range(n_ic))
     t0 = time.perf_counter()
-    with _backend(args.backend, parser):
-        result = run_sweep(conds, policies, seeds, n_samples, args.n_jobs)
+    try:
+        engine = backend(args.backend, args.scheduler if args.backend == "dask" else args.address,
+                         None if args.n_jobs == -1 else args.n_jobs)
+        with engine:
+            result = run_sweep(conds, policies, seeds, n_samples, args.n_jobs)
+    except ImportError as exc:
+        parser.error(f"--backend {args.backend}: {exc}")
     results, episodes = aggregate(result, conds)
     meta = {"command": "corridor-nmpc robustness " + " ".join(args.argv), "quick": args.quick, "n_ic": n_ic,
             "n_samples": n_samples, "ic_range": list(IC_RANGE), "controllers": names, "rl_models": rl,
             "seeds": seeds, "wall_time_s": time.perf_counter() - t0, "n_jobs": args.n_jobs,
-            "backend": args.backend}
+            "backend": args.backend, "scheduler": args.scheduler, "address": args.address}
     doc = {"meta": meta,
            "conditions": [{"axis": c.axis, "level": c.level, "label": c.label, "key": c.key,
                            "scenario": c.scenario, "env_kwargs": dict(c.env_kwargs)} for c in conds],
@@ -301,39 +325,6 @@ def _robustness(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
     write_outputs(doc, out)
     logger.info("wrote %s, robustness.md and plots in %.1f s", out / "robustness.json", meta["wall_time_s"])
     return 0
-
-
-class _backend:
-    """joblib backend context: loky (local processes), dask or ray."""
-
-    def __init__(self, name: str, parser: argparse.ArgumentParser) -> None:
-        self.name, self.parser, self._ctx = name, parser, None
-
-    def __enter__(self) -> None:
-        import joblib
-
-        if self.name == "dask":
-            try:
-                from dask.distributed import Client
-            except ImportError:
-                self.parser.error("--backend dask: install dask[distributed] "
-                                  "(pip install 'corridor-nmpc[cluster]')")
-            self._client = Client(processes=True)
-        elif self.name == "ray":
-            try:
-                from ray.util.joblib import register_ray
-            except ImportError:
-                self.parser.error("--backend ray: install ray (pip install 'corridor-nmpc[cluster]')")
-            register_ray()
-        self._ctx = joblib.parallel_config(backend=self.name)
-        self._ctx.__enter__()
-
-    def __exit__(self, *exc: Any) -> None:
-        assert self._ctx is not None
-        self._ctx.__exit__(*exc)
-        client = getattr(self, "_client", None)
-        if client is not None:
-            client.close()
 
 
 # ---------------------------------------------------------------------------- train / bench / list
