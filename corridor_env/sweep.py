@@ -260,3 +260,93 @@ def write_outputs(doc: dict[str, Any], out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "robustness.md").write_text(sweep_markdown(doc["results"], doc["meta"], TABLE_METRICS))
     plot_sweep(doc["results"], doc["meta"]["controllers"], out)
+
+
+# ---------------------------------------------------------------------------- dead-time study
+#: Scenarios of the dead-time study: the paper's recovery runs and the three curving aisles.
+DELAY_SCENARIOS = ("recovery_line", "recovery_circle", "s_curve", "aisle_turn", "lane_change")
+#: (NMPC variant, assumed delay, true delay) of the study: each variant without delay, the
+#: uncompensated and the compensated controller on a 3-sample plant, and the compensation off by
+#: one sample either way.
+DELAY_CELLS: tuple[tuple[str, int, int], ...] = (
+    ("improved", 0, 0), ("improved", 0, 3), ("improved", 3, 3), ("improved", 2, 3), ("improved", 4, 3),
+    ("standard", 0, 0), ("standard", 0, 3),
+    ("improved_footprint", 0, 0), ("improved_footprint", 3, 3))
+DELAY_METRICS = ("latP95", "viol_pct", "collision_pct", "clearance_min", "body_collision_pct", "psiP95",
+                 "t_ms", "fallback_pct")
+
+
+def delay_label(variant: str, assumed: int) -> str:
+    """Label of a study controller: ``improved``, ``improved_dc3`` (compensating 3 samples), ..."""
+    return variant if assumed == 0 else f"{variant}_dc{assumed}"
+
+
+def delay_study(seeds: Sequence[int], n_samples: int | None = None, n_jobs: int = -1,
+                scenarios: Sequence[str] = DELAY_SCENARIOS,
+                cells: Sequence[tuple[str, int, int]] = DELAY_CELLS, progress: bool = True) -> dict[str, Any]:
+    """Run the dead-time study (:data:`DELAY_CELLS` on each scenario, one episode per seed, the
+    sweep's seeded initial conditions, nominal plant but for the delay) through :func:`evaluate`
+    on joblib's current backend; returns the document :func:`delay_markdown` writes. Every NMPC
+    keeps N_p = 20; the env previews 20 + the largest assumed delay samples."""
+    preview = DC_HORIZON + max(a for _, a, _ in cells)
+    policies = {delay_label(v, a): PolicySpec(f"nmpc_{v}", env_kwargs={"horizon": preview},
+                                              overrides={"horizon": DC_HORIZON, "input_delay": a})
+                for v, a, _ in cells}
+    cases, only = [], {}
+    for scen in scenarios:
+        for true in sorted({t for _, _, t in cells}):
+            kw: dict[str, Any] = {"initial_error_range": IC_RANGE}
+            if true:
+                kw["input_delay"] = true
+            if n_samples is not None:
+                kw["n_samples"] = n_samples
+            name = f"{scen} delay={true}"
+            cases.append(Case(name, scen, kw, tuple((int(s), None) for s in seeds), multi=True,
+                              description=f"{scen}, {true}-sample input delay"))
+            only[name] = [delay_label(v, a) for v, a, t in cells if t == true]
+    result = evaluate(policies, cases, n_jobs=n_jobs, seed=0, progress=progress, keep_series=False,
+                      only=only)
+    out = []
+    for scen in scenarios:
+        for v, a, t in cells:
+            recs = result.records(f"{scen} delay={t}", delay_label(v, a))
+            eps = [{**r.metrics, "fallback_pct": 0.0 if r.fallback_pct is None else r.fallback_pct}
+                   for r in recs]
+            out.append({"scenario": scen, "variant": v, "assumed": a, "true": t,
+                        "seeds": [r.seed for r in recs], "episodes": eps})
+    return {"meta": {"n_ic": len(seeds), "n_samples": n_samples, "ic_range": list(IC_RANGE)},
+            "cells": out}
+
+
+def delay_markdown(doc: dict[str, Any]) -> str:
+    """Tables of a dead-time study document: per scenario, one row per (variant, assumed, true)
+    with mean [95 % interval] of :data:`DELAY_METRICS` and the worst episode's clearance."""
+    from corridor_env.report import sweep_cell
+
+    meta = doc["meta"]
+    lines = ["# Input delay: dead-time compensation", ""]
+    if meta.get("command"):
+        lines += [f"Command: `{meta['command']}`", ""]
+    lines += [f"{meta['n_ic']} seeded initial conditions per cell (e_lat,0 ~ U(±{meta['ic_range'][0]} m), "
+              f"e_psi,0 ~ U(±{meta['ic_range'][1]} rad), the sweep's seeds), "
+              f"{meta['n_samples'] or 'the scenario'} samples per episode, nominal plant but for the "
+              "delay. `assumed`: the delay the NMPC compensates (0: none); `true`: the plant's. Cells: "
+              "mean [95 % interval] (bootstrap for the metrics bounded below, Student t for the signed "
+              "clearance). `coll %`: samples with the centre past the wall clearance (0.10 m); "
+              "`worst`: the smallest clearance_min over the episodes. Lengths in mm.", ""]
+    heads = {"latP95": "latP95 [mm]", "viol_pct": "viol %", "collision_pct": "coll %",
+             "clearance_min": "clearance_min [mm]", "body_collision_pct": "body %", "psiP95": "psiP95 [rad]",
+             "t_ms": "t [ms]", "fallback_pct": "fallback %"}
+    for scen in dict.fromkeys(c["scenario"] for c in doc["cells"]):
+        head = " | ".join(heads[m] for m in DELAY_METRICS)
+        lines += [f"## {scen}", "", f"| variant | assumed | true | {head} | worst [mm] |",
+                  "|---|---|---|" + "---|" * (len(DELAY_METRICS) + 1)]
+        for c in (c for c in doc["cells"] if c["scenario"] == scen):
+            eps = c["episodes"]
+            cells = [sweep_cell(summarise((e.get(m) for e in eps), bounded=m in BOUNDED_KEYS), m)
+                     for m in DELAY_METRICS]
+            worst = min(e["clearance_min"] for e in eps)
+            lines.append(f"| {c['variant']} | {c['assumed']} | {c['true']} | " + " | ".join(cells)
+                         + f" | {1e3 * worst:.1f} |")
+        lines.append("")
+    return "\n".join(lines) + "\n"
