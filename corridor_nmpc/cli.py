@@ -236,7 +236,8 @@ def _add_robustness(sub: Any) -> None:
                    help="episode length in samples (default: the scenario's; 40 with --quick)")
     p.add_argument("--controllers", nargs="+", default=None, metavar="NAME",
                    help="subset of controller names "
-                   "(default: all NMPC variants, kanayama, shipped RL models)")
+                   "(default: all NMPC variants, nmpc_improved_dc and nmpc_improved_footprint_dc "
+                   "(dead-time compensated, delay axis only), kanayama, shipped RL models)")
     p.add_argument("--axes", nargs="+", default=None, choices=AXES, help="subset of the axes")
     p.add_argument("--models", type=Path, default=None,
                    help="directory of RL model directories to include (default: the shipped models)")
@@ -290,7 +291,8 @@ def _robustness(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
     if args.quick:
         default = ["nmpc_improved", "nmpc_footprint", "kanayama"]
     else:
-        default = list(NMPC_NAMES) + ["kanayama"] + list(rl)
+        default = (list(NMPC_NAMES) + [f"nmpc_{v}{DC_SUFFIX}" for v in ("improved", "improved_footprint")]
+                   + ["kanayama"] + list(rl))
     names = args.controllers or default
     bad = [c for c in names if c not in known]
     if bad:
