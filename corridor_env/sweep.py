@@ -329,7 +329,8 @@ def delay_markdown(doc: dict[str, Any]) -> str:
         lines += [f"Command: `{meta['command']}`", ""]
     lines += [f"{meta['n_ic']} seeded initial conditions per cell (e_lat,0 ~ U(±{meta['ic_range'][0]} m), "
               f"e_psi,0 ~ U(±{meta['ic_range'][1]} rad), the sweep's seeds), "
-              f"{meta['n_samples'] or 'the scenario'} samples per episode, nominal plant but for the "
+              + (f"{meta['n_samples']} samples per episode" if meta["n_samples"] else
+                 "the scenario's full length") + ", nominal plant but for the "
               "delay. `assumed`: the delay the NMPC compensates (0: none); `true`: the plant's. Cells: "
               "mean [95 % interval] (bootstrap for the metrics bounded below, Student t for the signed "
               "clearance). `coll %`: samples with the centre past the wall clearance (0.10 m); "
