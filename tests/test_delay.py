@@ -109,3 +109,23 @@ def test_input_delay_from_the_env():
     ranged = CorridorTrackingEnv("recovery_line", n_samples=10, input_delay=(1, 3), horizon=23)
     with pytest.raises(ValueError, match="input_delay"):
         NMPCPolicy.from_env(ranged, input_delay="env")
+
+
+def test_delay_study_document_and_tables():
+    from corridor_env import sweep
+
+    cells = (("improved", 0, 0), ("improved", 2, 2), ("improved", 0, 2))
+    doc = sweep.delay_study([0, 1], n_samples=12, n_jobs=1, scenarios=["aisle_turn"], cells=cells,
+                            progress=False)
+    assert [(c["variant"], c["assumed"], c["true"]) for c in doc["cells"]] == list(cells)
+    for c in doc["cells"]:
+        assert c["seeds"] == [0, 1] and len(c["episodes"]) == 2
+        assert {"latP95", "viol_pct", "clearance_min", "fallback_pct"} <= set(c["episodes"][0])
+    # paired: the same seeds give the same starts; the delay changes the closed loop
+    free, comp, plain = (c["episodes"] for c in doc["cells"])
+    def exact(e):
+        return {k: v for k, v in e.items() if k != "t_ms"}
+
+    assert exact(free[0]) != exact(plain[0])
+    md = sweep.delay_markdown(doc)
+    assert "## aisle_turn" in md and md.count("| improved |") == 3 and "[" in md
