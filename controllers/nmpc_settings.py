@@ -19,10 +19,10 @@ OVERRIDES = ("horizon", "Q", "R", "Q_T", "rho_base", "gamma", "lambda_lin", "sho
 #: ``compiled``).
 _SOLVER_FIELDS = ("max_iter", "tol", "qpsol", "convexify", "compiled", "compiler", "deadline_s")
 _PENALTY_FIELDS = ("rho_base", "gamma", "lambda_lin")
-#: Variants without a default real-time budget: ``footprint``'s IPOPT solves (cold starts,
+#: Variants without a default real-time budget: the body-row variants' IPOPT solves (cold starts,
 #: retries) take 10-16 ms CPU median, 30-75 ms at worst (``corridor-nmpc bench solvers``), so a
 #: 20 ms budget cuts them and the closed loop degrades; pass ``deadline_s`` to impose one.
-NO_DEFAULT_DEADLINE: tuple[str, ...] = ("footprint",)
+NO_DEFAULT_DEADLINE: tuple[str, ...] = ("footprint", "improved_footprint")
 ALL_VARIANTS: tuple[str, ...] = NMPC_VARIANTS  # kept as an alias of corridor_env.costs.NMPC_VARIANTS
 _SOFT = SOFT_VARIANTS + EXTRA_VARIANTS
 
