@@ -38,13 +38,15 @@ Failure handling (never an exception, NaN or out-of-bounds action mid-episode), 
 * Cold starts (first step of an episode, after the hard plan was void, or after a cold start
   that ran out of time, whose last iterate is then kept as the next guess) are solved by IPOPT
   on the same NLP from ``NLPProblem.initial_guess`` (status ``"ipopt (cold start): ..."``, not a
-  fallback): measured from the paper's starts, SQP fails on 4-11 % of cold starts (an indefinite
-  reduced Hessian far from the optimum), footprint more often. Every warm-started step uses the
-  default solver; a solve that stops on a too small step or the iteration limit counts as
-  solved when its KKT residual meets ``tol`` with IPOPT's scaling (``NLPProblem.converged``,
-  status ``"Solve_Succeeded (scaled KKT; ...)"``); a failure is retried once on the same NLP with
-  IPOPT from the same warm start if the budget allows; if that succeeds the step counts as solved
-  (``success`` True, ``fallback`` True, ``fallback_source="ipopt"``).
+  fallback; the first step of an episode without a time limit, so that the closed loop does not
+  depend on the machine's load): measured from the paper's starts, SQP fails on 4-11 % of cold
+  starts (an indefinite reduced Hessian far from the optimum), footprint more often. Every
+  warm-started step uses the default solver; a solve that stops on a too small step or the
+  iteration limit counts as solved when its KKT residual meets ``tol`` with IPOPT's scaling
+  (``NLPProblem.converged``, status ``"Solve_Succeeded (scaled KKT; ...)"``); a failure is
+  retried once on the same NLP with IPOPT from the same warm start if the budget allows; if that
+  succeeds the step counts as solved (``success`` True, ``fallback`` True,
+  ``fallback_source="ipopt"``).
 * ``hard`` infeasible or failed: the soft problem with the parameter set's ``improved`` penalty
   is solved instead (``fallback_source="soft"``, ``success`` False), if the budget is not spent.
 * Otherwise: the previous successful plan's input for this step (``"previous_plan"``), else the
@@ -170,7 +172,10 @@ class NMPCPolicy:
         self._t_start = 0.0  # thread CPU time at the start of the current step
         # companion problems of the fallback chain, built now so that no step pays for them
         if settings.solver.name != "ipopt":
-            kinds = ["ipopt"] + (["soft", "soft_ipopt"] if settings.variant == "hard" else [])
+            kinds = ["ipopt", "ipopt_cold"] + (["soft", "soft_ipopt", "soft_ipopt_cold"]
+                                               if settings.variant == "hard" else [])
+            if not math.isfinite(self._budget):
+                kinds = [k for k in kinds if not k.endswith("_cold")]  # the same problems then
             for kind in kinds:
                 self._extra_problem(kind)
         self.last_info: PolicyInfo | list[PolicyInfo] | dict[str, Any] = {}
@@ -336,8 +341,9 @@ class NMPCPolicy:
             if kind.startswith("soft"):
                 s = s.replace(variant="improved", penalty=s.fallback_penalty)
             main = s.solver
-            if kind.endswith("ipopt"):
-                budget = RETRY_SHARE * main.budget_s
+            if "ipopt" in kind:
+                # "..._cold": the first solve of an episode, without a time limit (see _solve_robust)
+                budget = math.inf if kind.endswith("_cold") else RETRY_SHARE * main.budget_s
                 s = s.replace(solver=SolverOptions(
                     name="ipopt", compiled=main.compiled, compiler=main.compiler,
                     deadline_s=budget if math.isfinite(budget) else None))
@@ -349,19 +355,23 @@ class NMPCPolicy:
         return self._budget - (time.thread_time() - self._t_start)
 
     def _solve_robust(self, prob: NLPProblem, twin: str, P: np.ndarray, mem: dict[str, _Warm],
-                      key: str) -> tuple[_Result, tuple[np.ndarray, np.ndarray, np.ndarray],
-                                         str | None]:
+                      key: str, first: bool = False) -> tuple[_Result, tuple[np.ndarray, np.ndarray,
+                                                                              np.ndarray], str | None]:
         """Solve ``prob`` from its warm start; returns the result, the guess used and the
         fallback source. With ``sqp``/``rti`` (local methods) a cold start (no solved previous
         plan) is solved by IPOPT on the same NLP, and a failed warm-started solve is retried
-        once by IPOPT if at least ``RETRY_SHARE * deadline_s`` of the budget is left."""
+        once by IPOPT if at least ``RETRY_SHARE * deadline_s`` of the budget is left. The cold
+        start of an episode's first step (``first``) runs without a time limit: a controller
+        computes its first plan before the robot moves, and a CPU-time limit there would make the
+        closed loop depend on the machine's load."""
         warm = mem.get(key)
         guess = self._guess(prob, P, warm)
         name = self.settings.solver.name
         if name == "ipopt":
             return self._solve(prob, P, guess), guess, None
         if warm is None or not warm.solved:
-            res = self._solve(self._extra_problem(twin), P, guess)
+            cold = twin + "_cold" if first and math.isfinite(self._budget) else twin
+            res = self._solve(self._extra_problem(cold), P, guess)
             res.status = f"ipopt (cold start): {res.status}"
             return res, guess, None
         res = self._solve(prob, P, guess)
@@ -406,6 +416,7 @@ class NMPCPolicy:
             logger.debug("NMPC env %d: invalid observation, fallback zero torque", index)
             return (np.zeros(ACTION_DIM), policy_info("invalid_observation", False, 0.0, 0, "zero"),
                     False)
+        first = index not in self._memory  # the first step of an episode (after reset)
         mem = self._memory.setdefault(index, {})
         prob = self.problem
         pre = self._hard_status(P) if self.settings.variant == "hard" else None
@@ -416,7 +427,7 @@ class NMPCPolicy:
             res = _Result(pre, False, None, None, None, 0.0, 0)
             mem.pop("main", None)  # the hard plan is void: restart cold once feasible again
         else:
-            res, guess, source = self._solve_robust(prob, "ipopt", P, mem, "main")
+            res, guess, source = self._solve_robust(prob, "ipopt", P, mem, "main", first)
         if res.success:
             self._store(prob, res, P, mem, "main", index)
             return (res.w[:ACTION_DIM].copy(), policy_info(res.status, True, res.solve_time_s,
@@ -433,7 +444,7 @@ class NMPCPolicy:
             res.status = f"{res.status}; deadline: no time for the soft fallback"
         elif self.settings.variant == "hard":
             fb = self._extra_problem("soft")
-            fres, fguess, _ = self._solve_robust(fb, "soft_ipopt", P, mem, "fallback")
+            fres, fguess, _ = self._solve_robust(fb, "soft_ipopt", P, mem, "fallback", first)
             elapsed += fres.solve_time_s
             iters += fres.iterations
             late = late or fres.out_of_time

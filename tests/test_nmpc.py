@@ -310,6 +310,7 @@ def test_solver_exception_and_nan_give_documented_fallbacks(monkeypatch, caplog)
 
     monkeypatch.setattr(pol.problem, "step", Broken())
     pol._extra["ipopt"] = pol.problem  # the IPOPT retry fails the same way
+    pol._extra["ipopt_cold"] = pol.problem  # and so does an episode's first (cold) solve
     prev = pol.predicted_inputs()
     with caplog.at_level(logging.DEBUG, logger="controllers.nmpc"):
         action, _ = pol.predict(obs)
