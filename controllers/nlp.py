@@ -196,25 +196,22 @@ class NLPProblem:
         self._blocks = [(0, N, ACTION_DIM)]
         self._lbw = [np.full(ACTION_DIM * N, -p.torque_limit)]
         self._ubw = [np.full(ACTION_DIM * N, p.torque_limit)]
-        off = ACTION_DIM * N
-        self._S = None
-        if s.soft:
-            self._S = ca.SX.sym("S", N)
-            self._parts.append(self._S)
-            self._blocks.append((off, N, 1))
-            self._lbw.append(np.zeros(N))
-            self._ubw.append(np.full(N, np.inf))
-            off += N
-        self._S_body = None
-        if s.variant == "improved_footprint":  # the body rows' own slacks
-            self._S_body = ca.SX.sym("S_body", N)
-            self._parts.append(self._S_body)
-            self._blocks.append((off, N, 1))
-            self._lbw.append(np.zeros(N))
-            self._ubw.append(np.full(N, np.inf))
-            off += N
-        self._off = off
-        self.state_offset = off if s.shooting == "multiple" else None
+        self._off = ACTION_DIM * N
+        # one slack per step, S_i >= 0; the body rows of improved_footprint have their own
+        self._S = self._slack_block("S") if s.soft else None
+        self._S_body = self._slack_block("S_body") if s.variant == "improved_footprint" else None
+        self.state_offset = self._off if s.shooting == "multiple" else None
+
+    def _slack_block(self, name: str) -> Any:
+        """Append N non-negative slacks to the decision vector (after ``self._off``)."""
+        N = self.N
+        S = ca.SX.sym(name, N)
+        self._parts.append(S)
+        self._blocks.append((self._off, N, 1))
+        self._lbw.append(np.zeros(N))
+        self._ubw.append(np.full(N, np.inf))
+        self._off += N
+        return S
 
     def _predict_states(self) -> None:
         """Predicted states X_0 (measured) .. X_N from the discrete model [1.19]: eliminated

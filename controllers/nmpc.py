@@ -76,14 +76,14 @@ from typing import Any
 import numpy as np
 
 from controllers._api import PolicyInfo, as_batch, finish, policy_info
-from controllers.nlp import FOOTPRINT_SMOOTHING, ROW, NLPProblem
+from controllers.nlp import ROW, NLPProblem
 from controllers.nmpc_settings import NMPCSettings, settings_from_env
 from controllers.solvers import RETRY_SHARE, SolverOptions
 from corridor_env.dynamics import ACTION_DIM, STATE_DIM, step
 from corridor_env.observation import decode_global, obs_size
 from corridor_env.params import is_integer
 
-__all__ = ["FOOTPRINT_SMOOTHING", "NLPProblem", "NMPCPolicy"]
+__all__ = ["NMPCPolicy"]
 
 logger = logging.getLogger(__name__)
 

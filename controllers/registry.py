@@ -22,18 +22,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from controllers.rl import is_model_dir
 from corridor_env.costs import NMPC_VARIANTS
 
 #: ``kanayama*`` name -> gain rule of :class:`controllers.KanayamaPolicy`.
 KANAYAMA_NAMES: dict[str, str] = {"kanayama": "kanayama1990", "kanayama_tl": "torque_limited"}
 NMPC_NAMES: tuple[str, ...] = tuple(f"nmpc_{v}" for v in NMPC_VARIANTS)
 RL_PREFIX = "rl_"
-
-
-def _is_model_dir(path: Path) -> bool:
-    from controllers.rl import is_model_dir
-
-    return is_model_dir(path)
 
 
 def shipped_models() -> dict[str, Path]:
@@ -43,7 +38,7 @@ def shipped_models() -> dict[str, Path]:
     root = models_dir()
     if not root.is_dir():
         return {}
-    return {f"{RL_PREFIX}{d.name}": d for d in sorted(root.iterdir()) if d.is_dir() and _is_model_dir(d)}
+    return {f"{RL_PREFIX}{d.name}": d for d in sorted(root.iterdir()) if d.is_dir() and is_model_dir(d)}
 
 
 def _controllers() -> tuple[str, ...]:
@@ -60,7 +55,7 @@ def _rl_dir(name: str) -> Path | None:
     if name in shipped:
         return shipped[name]
     path = Path(name).expanduser()
-    if path.is_dir() and _is_model_dir(path):
+    if path.is_dir() and is_model_dir(path):
         return path.resolve()
     return None
 

@@ -15,7 +15,7 @@ from corridor_env.footprint import body_points
 from corridor_env.geometry import offset_curve
 from corridor_env.params import RobotParams
 
-__all__ = ["CorridorRenderer", "body_corners", "offset_curve"]
+__all__ = ["CorridorRenderer", "body_corners"]
 
 
 def body_corners(state: np.ndarray, length: float, width: float) -> np.ndarray:

@@ -16,8 +16,9 @@ from hypothesis import strategies as st
 import corridor_env  # noqa: F401
 from corridor_env import dynamics
 from corridor_env.costs import get_parameter_set, quadratic, slack
-from corridor_env.env import GLOBAL_HEADER, PREVIEW_COLUMNS, ROBOT_HEADER, CorridorTrackingEnv
+from corridor_env.env import CorridorTrackingEnv
 from corridor_env.geometry import chord_headings, tracking_errors, wrap_angle
+from corridor_env.observation import GLOBAL_HEADER, PREVIEW_COLUMNS, ROBOT_HEADER
 from corridor_env.paths import ReferencePath
 
 REQUIRED_INFO = {"k", "t", "e_lat", "e_lon", "e_psi", "violation", "cost", "slack", "collision",

@@ -152,7 +152,7 @@ def test_footprint_variant_keeps_the_body_in_where_improved_swings_a_corner_out(
     ``FOOTPRINT_SMOOTHING`` (1 mm), which is the tolerance below zero allowed for it (the start
     pose has clearance exactly 0)."""
     from controllers import NMPCPolicy
-    from controllers.nmpc import FOOTPRINT_SMOOTHING
+    from controllers.nlp import FOOTPRINT_SMOOTHING
     from controllers.nmpc_settings import settings_from_env
     from corridor_env.costs import SIMULATION
     from corridor_env.runner import run_episode

@@ -8,8 +8,8 @@ import pytest
 
 import corridor_env  # noqa: F401
 from corridor_env import dynamics
-from corridor_env.env import GLOBAL_HEADER
 from corridor_env.metrics import METRIC_KEYS, compute_metrics
+from corridor_env.observation import GLOBAL_HEADER
 from corridor_env.runner import run_episode
 
 TAU_COLS = slice(len(GLOBAL_HEADER) + 5, len(GLOBAL_HEADER) + 7)   # preview row 0: tau_r_ref, tau_l_ref
