@@ -40,4 +40,4 @@ CorridorTrackingRandom-v0:
         eval_freq: 100000
         n_episodes: 50
     - corridor_nmpc.training.ComputeBudget:
-        cpu_minutes: 6
+        cpu_minutes: 30

@@ -29,4 +29,4 @@ CorridorTrackingRandom-v0:
         eval_freq: 25000
         n_episodes: 50
     - corridor_nmpc.training.ComputeBudget:
-        cpu_minutes: 6
+        cpu_minutes: 30
