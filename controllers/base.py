@@ -59,7 +59,8 @@ class PolicyInfo(TypedDict):
     success: bool
     #: Wall time of the computation (NMPC: the solver calls; RL: normalisation and the forward pass), s.
     solve_time_s: float
-    #: Solver iterations (0 for controllers without a solver).
+    #: Solver iterations (0 for controllers without a solver, and for the generated solvers,
+    #: whose C code does not report them).
     iterations: int
     #: The action came from a documented fallback (or an IPOPT retry).
     fallback: bool

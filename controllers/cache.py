@@ -27,8 +27,10 @@ logger = logging.getLogger(__name__)
 
 #: Environment variable naming the cache directory of the compiled NLP functions.
 CACHE_ENV = "CORRIDOR_NMPC_CACHE"
-#: Suffix of a cached artifact.
+#: Suffix of a cached artifact: a saved CasADi function linking compiled NLP functions.
 SUFFIX = ".casadi"
+#: Suffixes of every kind of cached artifact (the generated solvers are shared libraries).
+SUFFIXES = (SUFFIX, ".so")
 
 
 class UnsafeCacheError(RuntimeError):
@@ -92,7 +94,8 @@ def cache_entries(path: Path | None = None) -> list[tuple[Path, int]]:
     path = cache_dir() if path is None else Path(path)
     if not path.is_dir():
         return []
-    return sorted((p, p.stat().st_size) for p in path.glob(f"*{SUFFIX}") if p.is_file())
+    return sorted((p, p.stat().st_size) for p in path.iterdir()
+                  if p.is_file() and p.name.endswith(SUFFIXES))
 
 
 def clear_cache(path: Path | None = None) -> int:
@@ -104,7 +107,7 @@ def clear_cache(path: Path | None = None) -> int:
         return 0
     freed = 0
     for p in path.iterdir():
-        if p.is_file() and (p.name.endswith(SUFFIX) or p.name.endswith(".lock") or p.name.endswith(".tmp")):
+        if p.is_file() and p.name.endswith((*SUFFIXES, ".lock", ".tmp")):
             freed += p.stat().st_size
             p.unlink()
         elif p.is_dir() and (p.name.startswith("build") or p.name.endswith(".d")):

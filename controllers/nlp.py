@@ -55,6 +55,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from controllers import codegen
 from controllers.cache import CACHE_ENV, build_directory, build_lock, cache_dir, check_cache_dir  # noqa: F401 (CACHE_ENV, cache_dir: the cache's names, re-exported)
 from controllers.cache import SUFFIX as CACHE_SUFFIX
 from controllers.nmpc_settings import NMPCSettings
@@ -93,7 +94,7 @@ JIT_FLAGS = ("-O1",)
 #: body-row variants run uncompiled.
 JIT_MAX_INSTRUCTIONS = 3000
 #: Bump when the cached files' layout changes.
-_CACHE_FORMAT = 2
+_CACHE_FORMAT = 3
 
 logger = logging.getLogger(__name__)
 
@@ -197,6 +198,74 @@ class StepCall:
                 "_stats_from_buffer": False}
 
 
+class GeneratedStep:
+    """The step function as one generated C function (:mod:`controllers.codegen`): the whole
+    SQP (or real-time) iteration with DAQP, then max |e_lat,i| and the KKT check of the solution
+    (:meth:`NLPProblem.checked_step`), called through ctypes. Same calls as :class:`StepCall`.
+
+    Generated code reports no solver status, so :meth:`stats` is the verdict of the generated
+    KKT check (:meth:`NLPProblem.kkt_verdict`): ``success`` when the solution meets the tolerance
+    with IPOPT's scaling, ``iter_count`` 0 (not reported)."""
+
+    checked = True
+
+    def __init__(self, library: Path, theta: np.ndarray, problem: NLPProblem,
+                 function: ca.Function) -> None:
+        self.library = Path(library)
+        self.theta = theta
+        self.function = function  # the uncompiled checked step (same inputs and outputs)
+        self._verdict = problem.kkt_verdict
+        self._n_w, self._n_g, self._n_p = problem.n_w, problem.n_g, problem.n_p
+        self._fn = codegen.GeneratedFunction(self.library, "nmpc_step")
+        self._stats: dict[str, Any] = {}
+
+    def __call__(self, x0: Any, P: Any, lam_x0: Any, lam_g0: Any) -> Any:
+        return ca.DM(self.numpy(np.asarray(x0, dtype=np.float64).ravel(),
+                                np.asarray(P, dtype=np.float64).ravel(),
+                                np.asarray(lam_x0, dtype=np.float64).ravel(),
+                                np.asarray(lam_g0, dtype=np.float64).ravel()))
+
+    def numpy(self, x0: np.ndarray, P: np.ndarray, lam_x0: np.ndarray, lam_g0: np.ndarray) -> np.ndarray:
+        """One C call; returns ``[w, lam_w, lam_g, max |e_lat|]`` (as :class:`StepCall`)."""
+        fn = self._fn
+        ins = fn.inputs
+        ins[0][:] = x0
+        ins[1][:self._n_p] = P
+        ins[1][self._n_p:] = self.theta
+        ins[2][:] = lam_x0
+        ins[3][:] = lam_g0
+        rc = fn()
+        out = fn.outputs[0]
+        n_w, n_g = self._n_w, self._n_g
+        du, grad_f, viol = out[-3:]
+        if rc != 0:
+            self._stats = {"return_status": f"Solver_Error (generated solver returned {rc})",
+                           "success": False, "iter_count": 0}
+        elif not np.isfinite(out).all():
+            self._stats = {"return_status": "Not_Converged (generated solver: not finite)",
+                           "success": False, "iter_count": 0}
+        else:
+            ok, detail = self._verdict(float(du), float(grad_f), float(viol), out[n_w:2 * n_w],
+                                       out[2 * n_w:2 * n_w + n_g])
+            self._stats = {"return_status": "Solve_Succeeded" if ok
+                           else f"Not_Converged (generated solver; {detail})",
+                           "success": ok, "iter_count": 0, "kkt": detail}
+        return out[:-3].copy()
+
+    def stats(self) -> dict[str, Any]:
+        """The verdict of the last call (module doc of :class:`GeneratedStep`)."""
+        return self._stats
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_fn"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._fn = codegen.GeneratedFunction(self.library, "nmpc_step")
+
+
 def _shift_index(blocks: list[tuple[int, int, int]], n: int) -> np.ndarray:
     """Index array that shifts time-major blocks ``(offset, steps, dim)`` one step, last repeated."""
     idx = np.arange(n)
@@ -229,7 +298,8 @@ class NLPProblem:
     ``state_offset`` (index of X_1 in ``w``, multiple shooting only), the CasADi functions
     ``step`` (one solve and max |e_lat,i| of its solution in one call), ``solver`` (its
     ``nlpsol``; None when ``step`` came from the compiled cache), ``lateral``, ``cost``,
-    ``constraints``, ``kkt`` and ``fixed_lateral``, and ``compiled`` / ``cache_file``.
+    ``constraints``, ``kkt`` and ``fixed_lateral``, and ``compiled`` / ``built`` (compiled by this
+    problem, not loaded) / ``cache_file``.
 
     ``fixed_rows=True`` (tests only) keeps the hard variant's rows i = 0 and 1, which the
     measured state fixes, in the NLP (by default they are the policy's pre-check,
@@ -607,6 +677,13 @@ class NLPProblem:
         while failed solves far from the optimum have residuals of 1e-1 and more.
         """
         du, grad_f, viol = self.kkt(w, P, lam_w, lam_g)
+        return self.kkt_verdict(du, grad_f, viol, lam_w, lam_g)
+
+    def kkt_verdict(self, du: float, grad_f: float, viol: float, lam_w: np.ndarray,
+                    lam_g: np.ndarray) -> tuple[bool, str]:
+        """The test of :meth:`kkt_status` on given residuals ``|grad L|_inf``, ``|grad J|_inf``
+        and the largest bound or row violation (computed in Python by :meth:`kkt`, or in the
+        generated solver, :meth:`checked_step`)."""
         tol = self.settings.solver.tol
         s_d = max(100.0, (np.abs(lam_w).sum() + np.abs(lam_g).sum()) / (self.n_w + self.n_g)) / 100.0
         limit = STALL_FACTOR * tol * s_d * max(1.0, grad_f / 100.0)
@@ -634,6 +711,7 @@ class NLPProblem:
         """
         s = self.settings
         self.compiled = False
+        self.built = False  # True when this problem compiled its artifact (not from the cache)
         self.cache_file: Path | None = None
         nlp = {"x": w, "p": self._Pfull, "f": J, "g": g}
         if s.solver.compiled and s.solver.name != "ipopt":
@@ -647,7 +725,10 @@ class NLPProblem:
                 logger.warning("NMPC: C compiler %r not found, using uncompiled NLP functions", cc)
             else:
                 try:
-                    self._compiled_step(nlp)
+                    if s.solver.generate == "solver" and codegen.supported():
+                        self._generated_step(nlp)
+                    else:
+                        self._compiled_step(nlp)
                     return
                 except Exception as exc:  # noqa: BLE001 - any compiler/loader/cache failure
                     logger.warning("NMPC: compiled NLP functions unavailable (%s); using "
@@ -679,6 +760,62 @@ class NLPProblem:
                            [ca.vertcat(sol["x"], sol["lam_x"], sol["lam_g"], e_max)])
         return solver, step
 
+    def checked_step(self, step: ca.Function) -> ca.Function:
+        """``step`` with the KKT check of its solution appended to its output: ``[w, lam_w,
+        lam_g, max |e_lat|, |grad L|_inf, |grad J|_inf, max bound or row violation]`` (the
+        bounds are functions of ``theta``), for solvers that report no status (generated code);
+        :meth:`kkt_verdict` turns the three residuals into a verdict."""
+        n_w, n_g, n_p = self.n_w, self.n_g, self.n_p
+        x0 = ca.MX.sym("x0", n_w)
+        Pm = ca.MX.sym("P", n_p + N_THETA)
+        lam_x0 = ca.MX.sym("lam_x0", n_w)
+        lam_g0 = ca.MX.sym("lam_g0", n_g)
+        out = step(x0, Pm, lam_x0, lam_g0)
+        w, lam_w, lam_g = out[:n_w], out[n_w:2 * n_w], out[2 * n_w:2 * n_w + n_g]
+        k = self._kkt(w, Pm, lam_w, lam_g)
+        bounds = ca.Function("bounds", [self._theta], self._bounds_sym)
+        lbw, ubw, lbg, ubg = bounds(Pm[n_p:])
+        g = k[2:]
+        parts = [ca.DM(0.0), ca.mmax(w - ubw), ca.mmax(lbw - w)]
+        if n_g:
+            parts += [ca.mmax(g - ubg), ca.mmax(lbg - g)]
+        viol = ca.mmax(ca.vertcat(*parts))
+        return ca.Function("nmpc_step", [x0, Pm, lam_x0, lam_g0],
+                           [ca.vertcat(out, k[0], k[1], viol)])
+
+    def _generated_step(self, nlp: dict[str, Any]) -> None:
+        """The whole solver call as generated C (:class:`GeneratedStep`), loaded from the cache
+        or generated, compiled and stored (one process at a time per artifact)."""
+        s = self.settings
+        root = check_cache_dir()
+        stem = f"nmpc_{s.solver.name}_gen_{self._cache_key(nlp)}"
+        path = root / f"{stem}{codegen.LIB_SUFFIX}"
+        self.cache_file = path
+        self.solver, plain = self._make_step(nlp, {})
+        checked = self.checked_step(plain)
+        if not path.is_file():
+            with build_lock(path):
+                if not path.is_file():  # else built by another process while this one waited
+                    self._build_library(path, checked)
+        self.step = GeneratedStep(path, self.theta, self, checked)
+        self.compiled = True
+
+    def _build_library(self, path: Path, checked: ca.Function) -> None:
+        """Generate the C of ``checked`` and compile it into ``path`` (temporaries removed)."""
+        s = self.settings
+        # on the console even under a worker pool (a warning reaches stderr without any handler)
+        logger.warning("NMPC: generating and compiling the %s %s solver (once per machine and "
+                       "CasADi version; about 10-30 s), cache %s", s.name, s.solver.name, path.parent)
+        t0 = time.perf_counter()
+        with build_directory(path.parent) as tmp:
+            src = codegen.generate_source(checked, tmp)
+            tmp_lib = tmp / path.name
+            codegen.compile_library(src, tmp_lib, s.solver.c_compiler)
+            os.replace(tmp_lib, path)
+        logger.warning("NMPC: compiled the %s %s solver in %.1f s", s.name, s.solver.name,
+                       time.perf_counter() - t0)
+        self.built = True
+
     def _cache_key(self, nlp: dict[str, Any]) -> str:
         """sha256 of the NLP graph, its bounds (functions of theta), solver options, CasADi
         version, machine, compiler."""
@@ -690,8 +827,9 @@ class NLPProblem:
         if s.solver.plugin == "sqpmethod" and s.solver.convexify:
             hessian += f" {HESSIAN_AUGMENTATION!r}"
         solver = dataclasses.replace(s.solver, deadline_s=None)  # not in the artifact
+        flags = codegen.CODEGEN_FLAGS if s.solver.generate == "solver" else JIT_FLAGS
         for part in (str(_CACHE_FORMAT), ca.__version__, platform.machine(), platform.system(),
-                     s.solver.c_compiler, " ".join(JIT_FLAGS), repr(solver), s.shooting,
+                     s.solver.c_compiler, " ".join(flags), repr(solver), s.shooting,
                      hessian, graph.serialize(), bounds.serialize(), self.lateral.serialize()):
             h.update(part.encode())
             h.update(b"\0")
@@ -758,6 +896,7 @@ class NLPProblem:
             logger.warning("NMPC: could not write the compiled NLP cache %s (%s)", path, exc)
         logger.warning("NMPC: compiled the %s %s solver in %.1f s", s.name, s.solver.name,
                        time.perf_counter() - t0)
+        self.built = True
         return fn
 
     # ------------------------------------------------------------------ numeric helpers

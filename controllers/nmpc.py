@@ -110,7 +110,7 @@ import numpy as np
 
 from controllers._api import PolicyInfo, as_batch, finish, policy_info
 from controllers.estimator import DisturbanceEstimator, EstimatorSettings
-from controllers.nlp import ROW, NLPProblem, StepCall
+from controllers.nlp import ROW, GeneratedStep, NLPProblem, StepCall
 from controllers.nmpc_settings import NMPCSettings, settings_from_env
 from controllers.solvers import RETRY_SHARE, SolverOptions
 from controllers.variants import Fallback, Variant
@@ -651,7 +651,7 @@ class NMPCPolicy:
         t0 = time.perf_counter()
         try:
             step = prob.step
-            if isinstance(step, StepCall):  # the buffered fast path
+            if isinstance(step, (StepCall, GeneratedStep)):  # the buffered fast paths
                 out = step.numpy(guess[0], P, guess[1], guess[2])
             else:
                 out = step(guess[0], P, guess[1], guess[2]).full().ravel()
@@ -672,6 +672,11 @@ class NMPCPolicy:
             # its interior point about 1e-7 inside active ones; snapped onto them, so that an
             # SQP warm start from it sees the active bounds as active (NLPProblem.snap_to_bounds)
             w = prob.snap_to_bounds(w)
+        elif getattr(prob.step, "checked", False):
+            # generated solver: no status of its own, the verdict is its generated KKT check
+            # (GeneratedStep.stats; the same test as NLPProblem.kkt_status)
+            if not success and name == "rti" and finite:
+                status = f"RTI_Not_Converged ({status})"
         elif name == "rti":
             # one iteration by design; its iterate counts as a solution only when it passes the
             # KKT test (stationarity with IPOPT's scaling, and every row within its bounds: no

@@ -30,6 +30,8 @@ SOLVERS: tuple[str, ...] = ("sqp", "rti", "ipopt")
 #: QPs) and ``qrqp`` (sparse QR active set). ``auto``: daqp with single shooting, qrqp with
 #: multiple shooting.
 QPSOLS: tuple[str, ...] = ("auto", "daqp", "qrqp")
+#: What ``compiled`` compiles (:attr:`SolverOptions.generate`).
+GENERATE = ("solver", "functions")
 _PLUGINS = {"sqp": "sqpmethod", "rti": "sqpmethod", "ipopt": "ipopt"}
 #: Default deployment deadline per step as a fraction of the sample period T_s (the variant
 #: records' default): 0.4 x 50 ms = 20 ms leaves 30 ms of every period for state estimation,
@@ -66,6 +68,10 @@ class SolverOptions:
             ``controllers.nlp``); falls back to the uncompiled functions without a C compiler.
             None: on unless ``$CORRIDOR_NMPC_COMPILE=0``.
         compiler: C compiler for ``compiled`` (default ``$CC`` or ``gcc``).
+        generate: what ``compiled`` compiles: ``"solver"`` (default) the whole solver call as
+            generated C (SQP or RTI iterations with DAQP, called through ctypes,
+            ``controllers.codegen``); ``"functions"`` the NLP's functions only, inside CasADi's
+            ``sqpmethod`` (the previous default, kept for comparison).
         deadline_s: deployment deadline per step (wall s from the call of ``predict``); None or
             ``math.inf``: none (evaluation: iteration limits only).
     """
@@ -77,6 +83,7 @@ class SolverOptions:
     convexify: bool = True
     compiled: bool | None = None
     compiler: str | None = None
+    generate: str = "solver"
     deadline_s: float | None = None
 
     def __post_init__(self) -> None:
@@ -99,6 +106,8 @@ class SolverOptions:
             raise ValueError(f"compiled must be True, False or None, got {self.compiled!r}")
         if self.compiler is not None and (not isinstance(self.compiler, str) or not self.compiler):
             raise ValueError(f"compiler must be a non-empty string or None, got {self.compiler!r}")
+        if self.generate not in GENERATE:
+            raise ValueError(f"generate must be one of {GENERATE}, got {self.generate!r}")
         if self.qpsol not in QPSOLS:
             raise ValueError(f"qpsol must be one of {QPSOLS}, got {self.qpsol!r}")
         if self.deadline_s is not None and (not is_real(self.deadline_s) or math.isnan(self.deadline_s)

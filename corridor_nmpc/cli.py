@@ -11,6 +11,7 @@ Examples:
     corridor-nmpc bench env
     corridor-nmpc list
     corridor-nmpc cache info
+    corridor-nmpc export-c --variant improved --out build/nmpc_improved
 
 Every subcommand turns its arguments into controllers by registry name and runs them through the
 experiment harness (corridor_nmpc.experiments); corridor_env.report writes the results. A bad
@@ -555,7 +556,8 @@ def _list(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     return 0
 
 
-SUBCOMMANDS = ("reproduce", "compare", "robustness", "delay", "train", "rl-report", "bench", "list", "cache")
+SUBCOMMANDS = ("reproduce", "compare", "robustness", "delay", "train", "rl-report", "bench", "list", "cache",
+               "export-c")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -568,9 +570,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     from corridor_nmpc.cache_cli import add_cache_command
+    from corridor_nmpc.export_c import add_export_command
 
     for add in (_add_reproduce, _add_compare, _add_robustness, _add_delay, _add_train, _add_rl_report,
-                _add_bench, _add_list, add_cache_command):
+                _add_bench, _add_list, add_cache_command, add_export_command):
         add(sub)
     return parser
 

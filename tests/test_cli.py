@@ -110,7 +110,8 @@ def test_an_unreachable_scheduler_is_a_usage_error_naming_it(tmp_path, capsys, m
     assert not (tmp_path / "o").exists()
 
 
-SUBCOMMANDS = ("reproduce", "compare", "robustness", "delay", "train", "rl-report", "bench", "list", "cache")
+SUBCOMMANDS = ("reproduce", "compare", "robustness", "delay", "train", "rl-report", "bench", "list", "cache",
+               "export-c")
 
 
 @pytest.mark.parametrize("command", SUBCOMMANDS)

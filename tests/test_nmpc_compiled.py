@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import corridor_env  # noqa: F401
+from controllers.cache import cache_entries
 from controllers.nlp import CACHE_ENV, NLPProblem
 from controllers.nmpc_settings import settings_from_env
 from controllers.solvers import SolverOptions
@@ -40,18 +41,21 @@ def solve(prob: NLPProblem, P: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="needs a C compiler")
-def test_compiled_once_then_loaded_from_the_cache_for_every_parameter_set(tmp_path, monkeypatch, caplog):
+@pytest.mark.parametrize("generate", ["solver", "functions"])
+def test_compiled_once_then_loaded_from_the_cache_for_every_parameter_set(tmp_path, monkeypatch, caplog,
+                                                                        generate):
+    """Both compiled forms: the generated whole solver (default) and the compiled NLP functions."""
     monkeypatch.setenv(CACHE_ENV, str(tmp_path))
     env, base = setup()
-    settings = settings_from_env(env, "improved", horizon=HORIZON, compiled=True)
+    settings = settings_from_env(env, "improved", horizon=HORIZON, compiled=True, generate=generate)
     with caplog.at_level(logging.WARNING, logger="controllers.nlp"):
         first = NLPProblem(settings)
     assert "compiling the improved sqp solver" in caplog.text  # said on the console (a warning)
-    assert first.compiled and first.solver is not None  # compiled now
+    assert first.compiled and first.built  # compiled now
     assert first.cache_file is not None and first.cache_file.parent == tmp_path
     assert first.cache_file.is_file()
     second = NLPProblem(settings)
-    assert second.compiled and second.solver is None  # loaded, not compiled again
+    assert second.compiled and not second.built  # loaded, not compiled again
     assert second.cache_file == first.cache_file
     plain = NLPProblem(settings_from_env(env, "improved", horizon=HORIZON, compiled=False))
     assert not plain.compiled and plain.cache_file is None
@@ -63,17 +67,17 @@ def test_compiled_once_then_loaded_from_the_cache_for_every_parameter_set(tmp_pa
     # other weights, penalty constants and torque limits are runtime parameters: the same file
     hw_env = gym.make("CorridorTracking-v0", scenario="hardware_line")
     hw_env.reset()
-    for other_settings in (settings_from_env(env, "improved", horizon=HORIZON, compiled=True,
-                                             rho_base=1e4, Q=(1, 2, 3, 4, 5)),
-                           settings_from_env(hw_env, "improved", horizon=HORIZON, compiled=True)):
+    compiled = {"horizon": HORIZON, "compiled": True, "generate": generate}
+    for other_settings in (settings_from_env(env, "improved", rho_base=1e4, Q=(1, 2, 3, 4, 5), **compiled),
+                           settings_from_env(hw_env, "improved", **compiled)):
         other = NLPProblem(other_settings)
-        assert other.cache_file == first.cache_file and other.solver is None
+        assert other.cache_file == first.cache_file and not other.built
         other_plain = NLPProblem(other_settings.replace(solver=SolverOptions(compiled=False)))
         np.testing.assert_allclose(solve(other, P), solve(other_plain, P), rtol=1e-9, atol=1e-9)
     # the soft variants differ only in their penalty constants: the same artifact too
-    soft = NLPProblem(settings_from_env(env, "soft_fixed", horizon=HORIZON, compiled=True))
-    assert soft.cache_file == first.cache_file and soft.solver is None
-    assert len(list(tmp_path.glob("*.casadi"))) == 1
+    soft = NLPProblem(settings_from_env(env, "soft_fixed", **compiled))
+    assert soft.cache_file == first.cache_file and not soft.built
+    assert len(cache_entries(tmp_path)) == 1
     # no temporaries: no build directories, no partial files, no object files
     leftovers = [p.name for p in tmp_path.rglob("*") if p.name.startswith("build")
                  or p.suffix in (".tmp", ".o")]
@@ -108,7 +112,7 @@ from controllers.solvers import SolverOptions
 env = gym.make("CorridorTracking-v0", scenario="recovery_line")
 prob = NLPProblem(settings_from_env(env, "improved", horizon=4, compiled=True))
 assert prob.compiled, "not compiled"
-print("built" if prob.solver is not None else "loaded")
+print("built" if prob.built else "loaded")
 """
 
 
@@ -128,7 +132,7 @@ def test_two_processes_building_into_one_empty_cache(tmp_path):
     assert all(p.returncode == 0 for p in procs), outs
     assert sorted(o[0].strip() for o in outs) == ["built", "loaded"], outs
     assert sum("compiling the improved sqp solver" in o[1] for o in outs) == 1  # on stderr
-    assert len(list((tmp_path / "cache").glob("*.casadi"))) == 1
+    assert len(cache_entries(tmp_path / "cache")) == 1
 
 
 def test_a_cache_writable_by_others_is_refused(tmp_path, monkeypatch, caplog):
@@ -153,7 +157,7 @@ def test_missing_compiler_falls_back_to_uncompiled(tmp_path, monkeypatch, caplog
         prob = NLPProblem(settings)
     assert not prob.compiled and prob.solver is not None and prob.cache_file is None
     assert "not found" in caplog.text
-    assert not list(tmp_path.glob("*.casadi"))
+    assert not cache_entries(tmp_path)
     plain = NLPProblem(settings_from_env(env, "improved", horizon=HORIZON, compiled=False))
     P = params_vector(plain, base)
     np.testing.assert_allclose(solve(prob, P), solve(plain, P), rtol=0, atol=0)
@@ -179,4 +183,4 @@ def test_a_solver_too_large_to_compile_quickly_runs_uncompiled(tmp_path, monkeyp
         prob = NLPProblem(settings_from_env(env, "improved_footprint", compiled=True))
     assert not prob.compiled and prob.cache_file is None
     assert f"> {JIT_MAX_INSTRUCTIONS}" in caplog.text
-    assert not list(tmp_path.glob("*.casadi"))
+    assert not cache_entries(tmp_path)

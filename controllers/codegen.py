@@ -1,0 +1,152 @@
+"""Generated C for a whole solver call, and its ctypes binding.
+
+CasADi generates C for a function that calls ``sqpmethod`` with the ``daqp`` QP solver: the SQP
+iterations, the line search, the QP solver's setup and the NLP's derivatives in one C function.
+This module writes that source (:func:`generate_source`), compiles it into a shared library
+linked against the DAQP library that ships with CasADi (:func:`compile_library`) and calls it
+through ctypes with persistent numpy buffers (:class:`GeneratedFunction`): one C call per solve,
+no CasADi function-call machinery and no numpy <-> DM conversion.
+
+The generated code returns no solver status (neither the iteration limit nor a failed QP is
+reported), so the functions generated here carry their own KKT check as extra outputs
+(``controllers.nlp.NLPProblem.checked_step``); the policy decides success from it.
+
+The library is loaded with ``ctypes`` only (never also through ``casadi.external`` in the same
+process). Calls on one library are not thread-safe: its working memory is static.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["CODEGEN_FLAGS", "LIB_SUFFIX", "casadi_directory", "generate_source", "compile_command",
+           "compile_library", "GeneratedFunction", "supported"]
+
+logger = logging.getLogger(__name__)
+
+#: Optimisation flags of the generated solvers: -O1 compiles ``improved`` in about 25 s with
+#: 0.7 GB of compiler memory; -O3 is about 7 % faster per call for twice the memory.
+CODEGEN_FLAGS = ("-O1",)
+#: Suffix of a compiled solver library.
+LIB_SUFFIX = ".so"
+
+
+def supported() -> bool:
+    """True where the generated solvers are built (ELF shared libraries: Linux)."""
+    return sys.platform.startswith("linux")
+
+
+def casadi_directory() -> Path:
+    """The installed CasADi package: its ``include/`` (with ``daqp/``) and ``libdaqp``."""
+    return Path(ca.__file__).resolve().parent
+
+
+def generate_source(function: ca.Function, directory: Path, name: str | None = None) -> Path:
+    """Write the C source (and header) of ``function`` into ``directory``; returns the ``.c``.
+
+    The file is named ``<function name>_gen.c``; the function keeps its own name as C symbol."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    stem = name or f"{function.name()}_gen"
+    cg = ca.CodeGenerator(f"{stem}.c", {"with_header": True, "casadi_real": "double",
+                                         "casadi_int": "long long int"})
+    cg.add(function)
+    cg.generate(str(directory) + os.sep)
+    return directory / f"{stem}.c"
+
+
+def compile_command(source: Path, library: Path, compiler: str = "gcc",
+                    flags: tuple[str, ...] = CODEGEN_FLAGS) -> list[str]:
+    """The compiler command that builds ``library`` from ``source`` (DAQP from CasADi's package)."""
+    cdir = casadi_directory()
+    return [compiler, *flags, "-fPIC", "-shared", str(source), f"-I{cdir / 'include'}",
+            f"-L{cdir}", "-ldaqp", f"-Wl,-rpath,{cdir}", "-lm", "-o", str(library)]
+
+
+def compile_library(source: Path, library: Path, compiler: str = "gcc",
+                    flags: tuple[str, ...] = CODEGEN_FLAGS) -> None:
+    """Compile ``source`` into the shared library ``library``; RuntimeError with the compiler's
+    message on failure."""
+    cmd = compile_command(source, library, compiler, flags)
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"compiling {source.name} failed ({proc.returncode}): "
+                           f"{(proc.stderr or proc.stdout).strip()[:2000]}")
+
+
+class GeneratedFunction:
+    """A generated CasADi function in a shared library, called through ctypes.
+
+    Dense inputs and outputs live in persistent numpy arrays (``inputs``, ``outputs``); a call
+    reads the inputs and writes the outputs in place and returns the C function's return code
+    (0: no error)."""
+
+    def __init__(self, library: str | Path, name: str) -> None:
+        self.library = Path(library)
+        self.name = name
+        lib = ctypes.CDLL(str(self.library))
+        cint = ctypes.c_longlong
+        self._lib = lib
+        n_in = lib[f"{name}_n_in"]
+        n_out = lib[f"{name}_n_out"]
+        for f in (n_in, n_out):
+            f.restype = cint
+        sp_in = lib[f"{name}_sparsity_in"]
+        sp_out = lib[f"{name}_sparsity_out"]
+        for f in (sp_in, sp_out):
+            f.restype = ctypes.POINTER(cint)
+            f.argtypes = [cint]
+
+        def nnz(sp: Any) -> int:
+            nrow, ncol = int(sp[0]), int(sp[1])
+            if int(sp[2]) == 1:  # CasADi's compressed form of a dense pattern: [nrow, ncol, 1]
+                return nrow * ncol
+            return int(sp[2 + ncol])  # colind[ncol]
+
+        sizes = [cint() for _ in range(4)]
+        lib[f"{name}_work"](*[ctypes.byref(s) for s in sizes])
+        sz_arg, sz_res, sz_iw, sz_w = (int(s.value) for s in sizes)
+        self.inputs = [np.zeros(nnz(sp_in(i))) for i in range(int(n_in()))]
+        self.outputs = [np.zeros(nnz(sp_out(i))) for i in range(int(n_out()))]
+        self._iw = np.zeros(max(sz_iw, 1), dtype=np.int64)
+        self._w = np.zeros(max(sz_w, 1))
+        self._arg = (ctypes.c_void_p * max(sz_arg, 1))()
+        self._res = (ctypes.c_void_p * max(sz_res, 1))()
+        for i, a in enumerate(self.inputs):
+            self._arg[i] = a.ctypes.data
+        for i, r in enumerate(self.outputs):
+            self._res[i] = r.ctypes.data
+        lib[f"{name}_incref"]()
+        checkout = lib[f"{name}_checkout"]
+        checkout.restype = ctypes.c_int
+        self._mem = int(checkout())
+        call = lib[name]
+        call.restype = ctypes.c_int
+        call.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
+                         ctypes.c_int]
+        self._call = call
+        self._call_args = (ctypes.addressof(self._arg), ctypes.addressof(self._res),
+                           self._iw.ctypes.data, self._w.ctypes.data, self._mem)
+
+    def __call__(self) -> int:
+        """Evaluate with the current ``inputs``; returns the C return code."""
+        return int(self._call(*self._call_args))
+
+    def __del__(self) -> None:
+        lib = getattr(self, "_lib", None)
+        if lib is None:
+            return
+        try:
+            lib[f"{self.name}_release"](self._mem)
+            lib[f"{self.name}_decref"]()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass

@@ -1,0 +1,138 @@
+"""The generated whole solver (controllers.codegen, GeneratedStep) and ``corridor-nmpc export-c``:
+the same closed loop as CasADi's sqpmethod, a status from the generated KKT check, and an
+exported C solver that builds without Python and replays a recorded episode to 1e-6 N m."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import corridor_env  # noqa: F401
+from controllers.nlp import CACHE_ENV, GeneratedStep
+from controllers.nmpc import NMPCPolicy
+
+HORIZON = 4  # a small NLP: generated and compiled in seconds
+needs_cc = pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("make") is None,
+                              reason="needs a C compiler and make")
+
+
+def closed_loop(policy: NMPCPolicy, scenario: str = "recovery_line", steps: int = 80, **reset):
+    env = gym.make("CorridorTracking-v0", scenario=scenario)
+    obs, _ = env.reset(seed=0, options=reset or None)
+    actions, statuses = [], []
+    for _ in range(steps):
+        a, _ = policy.predict(obs, deterministic=True)
+        actions.append(a)
+        info = policy.last_info
+        statuses.append((info["success"], info["fallback_source"], info["status"].split(" ")[0]))
+        obs, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            break
+    return np.array(actions), statuses
+
+
+@needs_cc
+@pytest.mark.parametrize("solver", ["sqp", "rti"])
+def test_generated_solver_gives_the_closed_loop_of_sqpmethod(tmp_path, monkeypatch, solver):
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path))
+    env = gym.make("CorridorTracking-v0", scenario="recovery_line")
+    gen = NMPCPolicy.from_env(env, variant="improved", solver=solver, horizon=HORIZON, compiled=True)
+    assert isinstance(gen.problem.step, GeneratedStep) and gen.problem.compiled
+    plain = NMPCPolicy.from_env(env, variant="improved", solver=solver, horizon=HORIZON, compiled=False)
+    a_gen, s_gen = closed_loop(gen)
+    a_plain, s_plain = closed_loop(plain)
+    np.testing.assert_allclose(a_gen, a_plain, rtol=0, atol=1e-9)
+    assert s_gen == s_plain  # the same verdicts, fallbacks and kinds of status on every step
+    assert sum(s[0] for s in s_gen) >= 0.9 * len(s_gen)
+    assert gen.last_info["iterations"] == 0  # generated code does not report its iterations
+    # a second controller in the process loads the same library (not built again) and
+    # interleaved with the first gives the same numbers (the library's memory is set up per call)
+    again = NMPCPolicy.from_env(env, variant="improved", solver=solver, horizon=HORIZON, compiled=True)
+    assert not again.problem.built and again.problem.cache_file == gen.problem.cache_file
+    gen.reset()
+    env2 = gym.make("CorridorTracking-v0", scenario="recovery_line")
+    o1, _ = env.reset(seed=0)
+    o2, _ = env2.reset(seed=0)
+    for _ in range(20):
+        a1, _ = gen.predict(o1, deterministic=True)
+        a2, _ = again.predict(o2, deterministic=True)
+        assert np.array_equal(a1, a2)
+        o1 = env.step(a1)[0]
+        o2 = env2.step(a2)[0]
+
+
+@needs_cc
+def test_generated_status_is_the_kkt_check_and_can_fail(tmp_path, monkeypatch):
+    """One SQP iteration from a poor guess, judged at a tight tolerance, is not a solution: the
+    generated check says so, with the residuals of the Python KKT test."""
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path))
+    env = gym.make("CorridorTracking-v0", scenario="recovery_line")
+    env.reset(seed=0)
+    pol = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=True, max_iter=1,
+                              tol=1e-12)
+    prob = pol.problem
+    base = env.unwrapped
+    states, torques = base.reference_window()
+    P = np.empty(prob.n_p)
+    P[:5] = base.state
+    rows = P[5:].reshape(prob.N + 1, 7)
+    rows[:, :5] = states[:prob.N + 1]
+    rows[:, 5:] = torques[:prob.N + 1]
+    w0 = prob.initial_guess(P)
+    w0[:2 * prob.N] = np.random.default_rng(0).uniform(-40.0, 40.0, 2 * prob.N)  # far from the plan
+    out = prob.step.numpy(w0, P, np.zeros(prob.n_w), np.zeros(prob.n_g))
+    stats = prob.step.stats()
+    assert out.shape == (2 * prob.n_w + prob.n_g + 1,)
+    assert not stats["success"] and stats["return_status"].startswith("Not_Converged")
+    # the generated residuals are the Python KKT test's
+    w, lam_w, lam_g = out[:prob.n_w], out[prob.n_w:2 * prob.n_w], out[2 * prob.n_w:-1]
+    assert prob.kkt_status(w, P, lam_w, lam_g)[0] is False
+    full = prob.step._fn.outputs[0][-3:]
+    np.testing.assert_allclose(full, prob.kkt(w, P, lam_w, lam_g), rtol=1e-9, atol=1e-12)
+
+
+@needs_cc
+def test_export_c_builds_without_python_and_replays_the_episode(tmp_path):
+    from corridor_nmpc.cli import main
+
+    out = tmp_path / "nmpc"
+    assert main(["export-c", "--variant", "improved", "--out", str(out), "--horizon", str(HORIZON),
+                 "--steps", "60"]) == 0
+    for name in ("Makefile", "README.md", "nmpc_layout.h", "nmpc_api.c", "nmpc_step_gen.c",
+                 "example.c", "replay.c", "episode.txt", "lib/libdaqpstat.a", "include/daqp/api.h"):
+        assert (out / name).is_file(), name
+    assert "#define NMPC_LAYOUT_VERSION 1" in (out / "nmpc_layout.h").read_text()
+    test = subprocess.run(["make", "-s", "-C", str(out), "test"], capture_output=True, text=True)
+    assert test.returncode == 0, test.stdout + test.stderr
+    assert " 0 above 1e-06" in test.stdout
+    ldd = subprocess.run(["ldd", str(out / "replay")], capture_output=True, text=True).stdout
+    assert "casadi" not in ldd and "python" not in ldd
+    build = subprocess.run(["make", "-s", "-C", str(out), "example"], capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr
+    assert subprocess.run([str(out / "example")], capture_output=True).returncode == 0
+    # a recorded torque moved by 1e-5 N m: the replay fails
+    lines = (out / "episode.txt").read_text().splitlines()
+    vals = lines[5].split()
+    vals[-1] = repr(float(vals[-1]) + 1e-5)
+    lines[5] = " ".join(vals)
+    (out / "episode.txt").write_text("\n".join(lines) + "\n")
+    bad = subprocess.run(["make", "-s", "-C", str(out), "test"], capture_output=True, text=True)
+    assert bad.returncode != 0 and " 1 above 1e-06" in bad.stdout
+
+
+def test_export_c_usage_errors(tmp_path, capsys):
+    from corridor_nmpc.cli import main
+
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(SystemExit) as exc:
+        main(["export-c", "--variant", "improved", "--out", str(blocker / "sub")])
+    assert exc.value.code == 2 and "--out" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["export-c", "--variant", "no_such_variant", "--out", str(tmp_path / "x")])
+    assert exc.value.code == 2
+    assert not (tmp_path / "x").exists()
