@@ -498,3 +498,16 @@ def write_delay_study(doc: dict[str, Any], out: str | Path, *, tables_only: bool
         (out / "delay.json").write_text(json.dumps(doc, indent=1) + "\n")
     (out / "delay.md").write_text(delay_markdown(doc))
     return out
+
+
+def replace_marked_block(path: str | Path, name: str, block: str) -> None:
+    """Replace the generated block of a document between ``<!-- NAME:start -->`` and
+    ``<!-- NAME:end -->`` with ``block`` (ValueError when the markers are missing)."""
+    path = Path(path)
+    start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+    text = path.read_text()
+    if start not in text or end not in text:
+        raise ValueError(f"{path} lacks the markers {start} ... {end}")
+    head, rest = text.split(start, 1)
+    _, tail = rest.split(end, 1)
+    path.write_text(f"{head}{start}\n{block.strip()}\n{end}{tail}")

@@ -160,18 +160,28 @@ int main(int argc, char **argv) {
   FILE *f = fopen(argc > 1 ? argv[1] : "episode.txt", "r");
   int steps, layout, k, bad = 0;
   double tau[2], worst = 0.0;
-  if (!f || fscanf(f, "%%d %%d", &layout, &steps) != 2) { fprintf(stderr, "cannot read episode\\n"); return 2; }
-  if (layout != NMPC_LAYOUT_VERSION) { fprintf(stderr, "layout %%d != %%d\\n", layout, NMPC_LAYOUT_VERSION); return 2; }
+  if (!f || fscanf(f, "%%d %%d", &layout, &steps) != 2) {
+    fprintf(stderr, "cannot read episode\\n");
+    return 2;
+  }
+  if (layout != NMPC_LAYOUT_VERSION) {
+    fprintf(stderr, "layout %%d != %%d\\n", layout, NMPC_LAYOUT_VERSION);
+    return 2;
+  }
   if (nmpc_init()) { fprintf(stderr, "nmpc_init failed\\n"); return 2; }
   for (k = 0; k < steps; ++k) {
     if (read_n(f, w0, NMPC_N_W) || read_n(f, p, NMPC_N_PARAM) || read_n(f, lw, NMPC_N_W)
-        || read_n(f, lg, NMPC_N_G) || read_n(f, tau, 2)) { fprintf(stderr, "short episode at %%d\\n", k); return 2; }
+        || read_n(f, lg, NMPC_N_G) || read_n(f, tau, 2)) {
+      fprintf(stderr, "short episode at %%d\\n", k);
+      return 2;
+    }
     if (nmpc_solve(w0, p, lw, lg, out) == NMPC_SOLVER_ERROR) { ++bad; continue; }
     worst = fmax(worst, fmax(fabs(out[0] - tau[0]), fabs(out[1] - tau[1])));
     if (!(fabs(out[0] - tau[0]) <= REPLAY_TOL && fabs(out[1] - tau[1]) <= REPLAY_TOL)) ++bad;
   }
   nmpc_free();
-  printf("replayed %%d steps: largest torque difference %%.3g N m, %%d above %%g\\n", steps, worst, bad, REPLAY_TOL);
+  printf("replayed %%d steps: largest torque difference %%.3g N m, %%d above %%g\\n", steps, worst, bad,
+         REPLAY_TOL);
   return bad != 0;
 }
 """

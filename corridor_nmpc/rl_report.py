@@ -315,12 +315,9 @@ def profile_figure(scores: dict[str, Any], algos: dict[str, list[int]], out: Pat
 
 def update_readme(readme: Path, block: str) -> None:
     """Replace the README's generated RL block (between the markers) with ``block``."""
-    text = readme.read_text()
-    if README_START not in text or README_END not in text:
-        raise ValueError(f"{readme} lacks the markers {README_START} ... {README_END}")
-    head, rest = text.split(README_START, 1)
-    _, tail = rest.split(README_END, 1)
-    readme.write_text(f"{head}{README_START}\n{block.strip()}\n{README_END}{tail}")
+    from corridor_env.report import replace_marked_block
+
+    replace_marked_block(readme, "rl-results", block)
 
 
 def readme_block(report: dict[str, Any]) -> str:

@@ -11,15 +11,15 @@ from corridor_nmpc.bench_solvers import main
 
 def test_side_by_side_ratios(tmp_path, monkeypatch):
     monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))
-    # the previous (DM) call path on the uncompiled functions: nothing is compiled here
-    monkeypatch.setitem(bench_solvers.CONFIGS, "compiled_dm", {"solver": "sqp", "compiled": False})
+    # the previous default's name on the uncompiled functions: nothing is compiled here
+    monkeypatch.setitem(bench_solvers.CONFIGS, "functions", {"solver": "sqp", "compiled": False})
     out = tmp_path / "bench"
-    assert main(["--variants", "standard", "--configs", "sqp", "compiled_dm", "ipopt", "--ratios-only",
+    assert main(["--variants", "standard", "--configs", "sqp", "functions", "ipopt", "--ratios-only",
                  "--n-samples", "6", "--no-progress", "--out", str(out)]) == 0
     result = json.loads((out / "bench_solvers.json").read_text())
     rows = result["side_by_side"]["standard"]
-    assert set(rows) == {"sqp", "compiled_dm", "ipopt"}
+    assert set(rows) == {"sqp", "functions", "ipopt"}
     assert rows["ipopt"]["ratio_to_ipopt"] == 1.0 and rows["ipopt"]["cpu_ratio_to_ipopt"] == 1.0
     assert all(r["wall_median_ms"] > 0 and r["cpu_median_ms"] >= 0 for r in rows.values())
-    assert "| standard | compiled_dm |" in (out / "bench_solvers.md").read_text()
+    assert "| standard | functions |" in (out / "bench_solvers.md").read_text()
     assert not (tmp_path / "cache").exists()
