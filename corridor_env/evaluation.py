@@ -12,7 +12,9 @@ The result is plain data (:class:`EvaluationResult`); ``corridor_env.report`` wr
 
 from __future__ import annotations
 
+import json
 import logging
+import os
 import time
 import warnings
 from collections import Counter
@@ -160,6 +162,42 @@ class EpisodeRecord:
                 "fallback_steps": self.fallback_steps, "fallback_pct": self.fallback_pct,
                 "action_ms": self.action_ms, "initial": list(self.initial), "plant": self.plant,
                 "metrics": self.metrics}
+
+
+    @classmethod
+    def from_json(cls, d: Mapping[str, Any]) -> EpisodeRecord:
+        """The record of a :meth:`to_json` entry (no series)."""
+        return cls(case=d["case"], label=d["controller"], index=int(d["index"]), seed=int(d["seed"]),
+                   options=d["options"], metrics=dict(d["metrics"]), first_status=d["first_status"],
+                   first_success=d["first_success"], infeasible_start=bool(d["infeasible_start"]),
+                   fallback_steps=dict(d["fallback_steps"]), fallback_pct=d["fallback_pct"],
+                   action_ms=float(d["action_ms"]), initial=tuple(d["initial"]), plant=dict(d["plant"]))
+
+
+def task_key(case: Case, label: str, policy: Any, seed: int) -> str:
+    """Checkpoint key of one (case, label) task: a hash of the case (scenario, env keywords,
+    episodes), the label, what the label resolves to (its name, or the factory's qualified name,
+    with the spec's env keywords and overrides) and the evaluation seed. Code changes are not in
+    the key: empty the checkpoint directory after changing a controller."""
+    import hashlib
+
+    if isinstance(policy, PolicySpec):
+        ident: Any = [_identity(policy.policy), dict(policy.env_kwargs), dict(policy.overrides)]
+    else:
+        ident = _identity(policy)
+    blob = json.dumps([case.name, case.scenario, dict(case.env_kwargs), [list(e) for e in case.episodes],
+                       label, ident, int(seed)], sort_keys=True, default=repr)
+    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def _identity(policy: Any) -> str:
+    if isinstance(policy, str):
+        return policy
+    func = getattr(policy, "func", policy)  # functools.partial
+    name = f"{getattr(func, '__module__', '')}.{getattr(func, '__qualname__', type(func).__name__)}"
+    args = getattr(policy, "args", ())
+    kwargs = getattr(policy, "keywords", {})
+    return f"{name}{args!r}{sorted(kwargs.items())!r}" if (args or kwargs) else name
 
 
 class PolicyError(RuntimeError):
@@ -371,12 +409,17 @@ def evaluate(
     n_samples: int | None = None,
     only: Mapping[str, Iterable[str]] | None = None,
     keep_series: bool = True,
+    checkpoint: str | Path | None = None,
 ) -> EvaluationResult:
     """Evaluate every policy on every case of ``suite`` (see the module docstring).
 
     ``only`` restricts some cases to some labels (``{case: labels}``; the paper's study runs each
     scenario with the controllers the paper ran on it). ``n_samples`` shortens every episode
-    (smoke runs). ``keep_series=False`` drops the per-sample series (large sweeps)."""
+    (smoke runs). ``keep_series=False`` drops the per-sample series (large sweeps).
+    ``checkpoint``: a directory where every finished (case, label) task is written as it ends
+    (``<key>.json``, :func:`task_key`); tasks found there are loaded instead of run, so an
+    interrupted evaluation resumes where it stopped, with the same numbers (needs
+    ``keep_series=False``)."""
     if not isinstance(policies, Mapping) or not policies:
         raise ValueError("policies must be a non-empty mapping label -> factory, name or PolicySpec")
     for label in policies:
@@ -398,14 +441,40 @@ def evaluate(
              if only is None or c.name not in only or label in only[c.name]]
     # Longest tasks first keeps every worker busy to the end.
     tasks.sort(key=lambda t: -len(t[0].episodes) * t[0].n_samples)
+    done: list[EpisodeRecord] = []
+    ckpt: Path | None = None
+    if checkpoint is not None:
+        if keep_series:
+            raise ValueError("checkpoint needs keep_series=False (series are not checkpointed)")
+        ckpt = Path(checkpoint)
+        ckpt.mkdir(parents=True, exist_ok=True)
+        todo = []
+        for c, label in tasks:
+            path = ckpt / f"{task_key(c, label, policies[label], seed)}.json"
+            loaded = None
+            if path.is_file():
+                try:
+                    loaded = [EpisodeRecord.from_json(d) for d in json.loads(path.read_text())]
+                except (ValueError, KeyError, TypeError) as exc:
+                    logger.warning("checkpoint %s unreadable (%s): running its task again", path, exc)
+            if loaded is None:
+                todo.append((c, label))
+            else:
+                done += loaded
+        logger.info("checkpoint %s: %d of %d tasks done, %d to run", ckpt, len(tasks) - len(todo),
+                    len(tasks), len(todo))
+        tasks_run = todo
+    else:
+        tasks_run = tasks
     t0 = time.perf_counter()
     if n_jobs == 1:
         it: Iterable[list[EpisodeRecord]] = (
-            _run_task(c, label, *resolved[label], int(seed), keep_series) for c, label in tasks)
+            _run_task(c, label, *resolved[label], int(seed), keep_series) for c, label in tasks_run)
     else:
         from joblib import Parallel, delayed
 
-        jobs = [delayed(_run_task)(c, label, *resolved[label], int(seed), keep_series) for c, label in tasks]
+        jobs = [delayed(_run_task)(c, label, *resolved[label], int(seed), keep_series)
+                for c, label in tasks_run]
         try:
             it = Parallel(n_jobs=n_jobs, return_as="generator_unordered")(jobs)
         except ValueError:  # a backend without generators (ray): results when all are done
@@ -413,8 +482,16 @@ def evaluate(
     if progress:
         from tqdm import tqdm
 
-        it = tqdm(it, total=len(tasks), desc="evaluate", unit="task")
-    episodes = [r for recs in it for r in recs]
+        it = tqdm(it, total=len(tasks_run), desc="evaluate", unit="task")
+    episodes = list(done)
+    for recs in it:
+        episodes += recs
+        if ckpt is not None and recs:
+            c = next(x for x in cases if x.name == recs[0].case)
+            path = ckpt / f"{task_key(c, recs[0].label, policies[recs[0].label], seed)}.json"
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(json.dumps([r.to_json() for r in recs]))
+            os.replace(tmp, path)
     wall = time.perf_counter() - t0
     order = {c.name: i for i, c in enumerate(cases)}
     labels = list(policies)

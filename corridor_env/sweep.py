@@ -121,12 +121,14 @@ def max_delay(conds: Sequence[Condition]) -> int:
 
 def run_sweep(conds: Sequence[Condition], policies: Mapping[str, Any], seeds: Sequence[int],
               n_samples: int | None = None, n_jobs: int = -1, progress: bool = True,
-              delay_only: Sequence[str] = ()) -> EvaluationResult:
+              delay_only: Sequence[str] = (), checkpoint: str | os.PathLike[str] | None = None
+              ) -> EvaluationResult:
     """Every (unique condition, policy) cell through :func:`evaluate`, series dropped.
 
     ``policies``: label -> factory or ``PolicySpec`` (as for :func:`evaluate`); the labels in
     ``delay_only`` run on the conditions of the ``delay`` axis only (the dead-time compensated
-    controllers)."""
+    controllers). ``checkpoint``: :func:`evaluate`'s (every finished cell written as it ends, found
+    cells loaded: an interrupted sweep resumes)."""
     unique = list({c.signature: c for c in reversed(list(conds))}.values())[::-1]
     cases = [c.case(seeds, n_samples) for c in unique]
     only = None
@@ -138,7 +140,7 @@ def run_sweep(conds: Sequence[Condition], policies: Mapping[str, Any], seeds: Se
         plain = [label for label in policies if label not in delay_only]
         only = {case.name: plain + (list(delay_only) if case.name in delay_sigs else []) for case in cases}
     return evaluate(policies, cases, n_jobs=n_jobs, seed=0, progress=progress, keep_series=False,
-                    only=only)
+                    only=only, checkpoint=checkpoint)
 
 
 @contextmanager

@@ -286,6 +286,10 @@ def _add_robustness(sub: Any) -> None:
                    help="parallel workers (-1: all cores or cluster workers)")
     p.add_argument("--replot", action="store_true",
                    help="only rewrite robustness.md and the plots from OUT/robustness.json")
+    p.add_argument("--checkpoint", type=Path, default=None, metavar="DIR",
+                   help="write every finished cell to DIR and load the cells found there, so an "
+                        "interrupted sweep resumes (empty it after changing a controller; "
+                        "default: none)")
     p.add_argument("--backend", default="loky", choices=("loky", "dask", "ray"),
                    help="joblib backend (dask/ray: a cluster engine, see README)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -355,6 +359,8 @@ def _robustness(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
     if bad:
         where = f" in {args.models}" if args.models is not None else ""
         parser.error(f"--controllers: unknown controller(s) {bad}; known{where}: {known}")
+    if args.checkpoint is not None and args.checkpoint.exists() and not args.checkpoint.is_dir():
+        parser.error(f"--checkpoint: {args.checkpoint} is not a directory")
     n_ic = args.n_ic or (3 if args.quick else 50)
     n_samples = args.n_samples or (40 if args.quick else None)
     conds = conditions(args.quick, args.axes)
@@ -365,7 +371,8 @@ def _robustness(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
     seeds = list(range(n_ic))
     t0 = time.perf_counter()
     result = _run_on_backend(parser, backend_name, address, args.n_jobs,
-                             lambda: run_sweep(conds, policies, seeds, n_samples, args.n_jobs))
+                             lambda: run_sweep(conds, policies, seeds, n_samples, args.n_jobs,
+                                               checkpoint=args.checkpoint))
     results, episodes = aggregate(result, conds)
     meta = {"command": "corridor-nmpc robustness " + " ".join(args.argv), "quick": args.quick, "n_ic": n_ic,
             "n_samples": n_samples, "ic_range": list(IC_RANGE), "controllers": names,

@@ -58,10 +58,12 @@ def resolve_policies(policies: Mapping[str, Any]) -> dict[str, Any]:
 
 def evaluate(policies: Mapping[str, Any], suite: str | Sequence[str | Case], *, n_jobs: int = 1,
              seed: int = 0, progress: bool = True, n_samples: int | None = None,
-             only: Mapping[str, Iterable[str]] | None = None, keep_series: bool = True) -> EvaluationResult:
+             only: Mapping[str, Iterable[str]] | None = None, keep_series: bool = True,
+             checkpoint: Any = None) -> EvaluationResult:
     """``corridor_env.evaluation.evaluate`` with controller names resolved (module docstring)."""
     return _evaluation.evaluate(resolve_policies(policies), suite, n_jobs=n_jobs, seed=seed,
-                                progress=progress, n_samples=n_samples, only=only, keep_series=keep_series)
+                                progress=progress, n_samples=n_samples, only=only, keep_series=keep_series,
+                                checkpoint=checkpoint)
 
 
 def dc_spec(name: str, conds: Sequence[_sweep.Condition]) -> PolicySpec:
@@ -78,13 +80,15 @@ def is_dc_name(value: Any) -> bool:
 
 
 def run_sweep(conds: Sequence[_sweep.Condition], controllers: Mapping[str, Any], seeds: Sequence[int],
-              n_samples: int | None = None, n_jobs: int = -1, progress: bool = True) -> EvaluationResult:
+              n_samples: int | None = None, n_jobs: int = -1, progress: bool = True,
+              checkpoint: Any = None) -> EvaluationResult:
     """``corridor_env.sweep.run_sweep`` with names resolved; a ``*_dc`` name (:func:`dc_spec`) runs on
-    the ``delay`` axis only."""
+    the ``delay`` axis only; ``checkpoint``: a directory that makes the sweep resumable."""
     dc = [label for label, v in controllers.items() if is_dc_name(v)]
     policies = {label: dc_spec(v, conds) if label in dc else resolve(label, v)
                 for label, v in controllers.items()}
-    return _sweep.run_sweep(conds, policies, seeds, n_samples, n_jobs, progress, delay_only=dc)
+    return _sweep.run_sweep(conds, policies, seeds, n_samples, n_jobs, progress, delay_only=dc,
+                            checkpoint=checkpoint)
 
 
 def delay_study(seeds: Sequence[int], n_samples: int | None = None, n_jobs: int = -1,

@@ -30,6 +30,7 @@ from corridor_nmpc.cli import build_parser, main
     (["robustness", "--out", "{tmp}/o", "--n-ic", "0"], "--n-ic"),
     (["robustness", "--out", "{tmp}/file"], "--out"),
     (["robustness", "--out", "{tmp}/o", "--replot"], "--replot"),
+    (["robustness", "--out", "{tmp}/o", "--checkpoint", "{tmp}/file"], "--checkpoint"),
     (["bench"], "bench"),
     (["bench", "nope"], "which"),
 ])

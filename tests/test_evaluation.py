@@ -239,3 +239,36 @@ def test_names_without_the_registry_say_where_to_go(monkeypatch):
     monkeypatch.setattr(evaluation, "_name_resolver", None)
     with pytest.raises(ValueError, match="corridor_nmpc.experiments.evaluate"):
         evaluate_factories({"k": "kanayama"}, ["recovery_line"], n_samples=5, progress=False)
+
+
+def test_a_checkpointed_evaluation_resumes_with_the_same_numbers(tmp_path):
+    cases = [Case(f"c{k}", "recovery_line", {"initial_error_range": (0.1, 0.05), "n_samples": 8,
+                                             "torque_noise_std": 1.0 * k},
+                  ((0, None), (1, None)), multi=True) for k in range(2)]
+    policies = {"k": "kanayama_tl", "p": "kanayama"}
+    plain = evaluate(policies, cases, seed=3, progress=False, keep_series=False)
+    ckpt = tmp_path / "ckpt"
+    first = evaluate(policies, cases, seed=3, progress=False, keep_series=False, checkpoint=ckpt)
+    files = sorted(ckpt.glob("*.json"))
+    assert len(files) == 4  # one per (case, label) task
+    files[0].unlink()  # an interrupted run: one task missing
+    edited = json.loads(files[1].read_text())
+    for d in edited:
+        d["action_ms"] += 1e3
+    files[1].write_text(json.dumps(edited))
+    files[2].write_text("{not json")  # a damaged file: its task runs again
+    resumed = evaluate(policies, cases, seed=3, progress=False, keep_series=False, checkpoint=ckpt)
+    assert len(sorted(ckpt.glob("*.json"))) == 4
+    def untimed(res):  # t_ms is wall time, the one metric that differs between runs
+        return [(r.case, r.label, r.index, {k: v for k, v in r.metrics.items() if k != "t_ms"})
+                for r in res.episodes]
+
+    for res in (first, resumed):
+        assert untimed(res) == untimed(plain)
+    # the second file's tasks were loaded, not run again (its edited timing is what came back)
+    assert any(r.action_ms > 999 for r in resumed.episodes)
+    # another seed is another task
+    evaluate(policies, cases[:1], seed=4, progress=False, keep_series=False, checkpoint=ckpt)
+    assert len(sorted(ckpt.glob("*.json"))) == 6
+    with pytest.raises(ValueError, match="keep_series"):
+        evaluate(policies, cases, progress=False, checkpoint=ckpt)
