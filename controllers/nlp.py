@@ -793,10 +793,18 @@ class NLPProblem:
         self.cache_file = path
         self.solver, plain = self._make_step(nlp, {})
         checked = self.checked_step(plain)
-        if not path.is_file():
-            with build_lock(path):
-                if not path.is_file():  # else built by another process while this one waited
-                    self._build_library(path, checked)
+        if path.is_file():
+            try:
+                self.step = GeneratedStep(path, self.theta, self, checked)
+                self.compiled = True
+                return
+            except (OSError, AttributeError) as exc:  # a damaged library: build it again
+                logger.warning("NMPC: cached %s unreadable (%s), compiling again", path, exc)
+                with build_lock(path):
+                    path.unlink(missing_ok=True)
+        with build_lock(path):
+            if not path.is_file():  # else built by another process while this one waited
+                self._build_library(path, checked)
         self.step = GeneratedStep(path, self.theta, self, checked)
         self.compiled = True
 

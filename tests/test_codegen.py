@@ -136,3 +136,39 @@ def test_export_c_usage_errors(tmp_path, capsys):
         main(["export-c", "--variant", "no_such_variant", "--out", str(tmp_path / "x")])
     assert exc.value.code == 2
     assert not (tmp_path / "x").exists()
+
+
+BUILD = """
+import gymnasium as gym, corridor_env
+from controllers.nlp import GeneratedStep
+from controllers.nmpc import NMPCPolicy
+env = gym.make("CorridorTracking-v0", scenario="recovery_line")
+pol = NMPCPolicy.from_env(env, variant="standard", horizon=4, compiled=True)
+assert isinstance(pol.problem.step, GeneratedStep)
+print(pol.problem.cache_file, pol.problem.built)
+"""
+
+
+@needs_cc
+def test_a_damaged_cached_library_is_built_again(tmp_path):
+    """A damaged library in the cache (a fresh process loads it): a warning, then a rebuild."""
+    import os
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, CACHE_ENV: str(tmp_path), "PYTHONPATH": str(root), "CORRIDOR_NMPC_COMPILE": "1"}
+
+    def build():
+        proc = subprocess.run([sys.executable, "-c", BUILD], env=env, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        path, built = proc.stdout.split()
+        return Path(path), built == "True", proc.stderr
+
+    path, built, _ = build()
+    assert built and path.is_file()
+    damaged = path.with_suffix(".tmp")
+    damaged.write_bytes(b"not a shared library")
+    os.replace(damaged, path)  # a new file, as a build writes it
+    path2, built2, err = build()
+    assert path2 == path and built2 and "unreadable" in err
