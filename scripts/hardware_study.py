@@ -12,17 +12,15 @@ values with their reasons and sources, and the tables. Conditions with a random 
 """
 
 import argparse
-import os
 import re
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("CORRIDOR_NMPC_COMPILE", "0")
-
-from corridor_env.evaluation import Case, evaluate  # noqa: E402
-from corridor_env.plant import EFFECT_RANGES, PLANT_PRESETS  # noqa: E402
+from corridor_env.evaluation import Case
+from corridor_env.plant import EFFECT_RANGES, PLANT_PRESETS
+from corridor_nmpc.experiments import evaluate
 
 SCENARIOS = ("hardware_line", "hardware_circle")
 CONTROLLERS = ("nmpc_standard", "nmpc_soft_fixed", "nmpc_improved", "nmpc_improved_of")
