@@ -20,6 +20,12 @@ needs_cc = pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("make"
                               reason="needs a C compiler and make")
 
 
+@pytest.fixture(scope="module")
+def shared_cache(tmp_path_factory):
+    """One cache for the tests that only use compiled solvers (each artifact compiled once)."""
+    return tmp_path_factory.mktemp("cache")
+
+
 def closed_loop(policy: NMPCPolicy, scenario: str = "recovery_line", steps: int = 80, **reset):
     env = gym.make("CorridorTracking-v0", scenario=scenario)
     obs, _ = env.reset(seed=0, options=reset or None)
@@ -37,8 +43,8 @@ def closed_loop(policy: NMPCPolicy, scenario: str = "recovery_line", steps: int 
 
 @needs_cc
 @pytest.mark.parametrize("solver", ["sqp", "rti"])
-def test_generated_solver_gives_the_closed_loop_of_sqpmethod(tmp_path, monkeypatch, solver):
-    monkeypatch.setenv(CACHE_ENV, str(tmp_path))
+def test_generated_solver_gives_the_closed_loop_of_sqpmethod(shared_cache, monkeypatch, solver):
+    monkeypatch.setenv(CACHE_ENV, str(shared_cache))
     env = gym.make("CorridorTracking-v0", scenario="recovery_line")
     gen = NMPCPolicy.from_env(env, variant="improved", solver=solver, horizon=HORIZON, compiled=True)
     assert isinstance(gen.problem.step, GeneratedStep) and gen.problem.compiled
@@ -66,10 +72,10 @@ def test_generated_solver_gives_the_closed_loop_of_sqpmethod(tmp_path, monkeypat
 
 
 @needs_cc
-def test_generated_status_is_the_kkt_check_and_can_fail(tmp_path, monkeypatch):
+def test_generated_status_is_the_kkt_check_and_can_fail(shared_cache, monkeypatch):
     """One SQP iteration from a poor guess, judged at a tight tolerance, is not a solution: the
     generated check says so, with the residuals of the Python KKT test."""
-    monkeypatch.setenv(CACHE_ENV, str(tmp_path))
+    monkeypatch.setenv(CACHE_ENV, str(shared_cache))
     env = gym.make("CorridorTracking-v0", scenario="recovery_line")
     env.reset(seed=0)
     pol = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=True, max_iter=1,
