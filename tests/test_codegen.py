@@ -10,6 +10,7 @@ import subprocess
 import gymnasium as gym
 import numpy as np
 import pytest
+from test_nmpc_compiled import params_vector  # the NLP's parameter vector at the env's state
 
 import corridor_env  # noqa: F401
 from controllers.nlp import CACHE_ENV, GeneratedStep
@@ -81,13 +82,7 @@ def test_generated_status_is_the_kkt_check_and_can_fail(shared_cache, monkeypatc
     pol = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=True, max_iter=1,
                               tol=1e-12)
     prob = pol.problem
-    base = env.unwrapped
-    states, torques = base.reference_window()
-    P = np.empty(prob.n_p)
-    P[:5] = base.state
-    rows = P[5:].reshape(prob.N + 1, 7)
-    rows[:, :5] = states[:prob.N + 1]
-    rows[:, 5:] = torques[:prob.N + 1]
+    P = params_vector(prob, env.unwrapped)
     w0 = prob.initial_guess(P)
     w0[:2 * prob.N] = np.random.default_rng(0).uniform(-40.0, 40.0, 2 * prob.N)  # far from the plan
     out = prob.step.numpy(w0, P, np.zeros(prob.n_w), np.zeros(prob.n_g))
