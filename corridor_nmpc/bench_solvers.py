@@ -422,7 +422,8 @@ def main(argv: list[str] | None = None) -> int:
         from corridor_env.report import replace_marked_block
 
         words = ["corridor-nmpc", "bench", "solvers", *(argv if argv is not None else sys.argv[1:])]
-        command = " ".join(w for w in words if not w.startswith("--readme") and w != str(args.readme))
+        drop = {"--readme", "--out", str(args.readme), str(args.out)}  # where it writes: not the run
+        command = " ".join(w for w in words if w not in drop and not w.startswith(("--readme=", "--out=")))
         replace_marked_block(args.readme, "bench-solvers", readme_block(result, command))
         print(f"rewrote the bench-solvers block of {args.readme}")
     return 0
