@@ -8,11 +8,13 @@
 # collapsed at 0.6 M steps). clip_reward 1e6: VecNormalize's default of 10 clipped the reward tail
 # of an episode ended off the path, so ending was no longer worse than staying. Budget: the
 # ComputeBudget callback stops training after cpu_minutes of CPU time on one core (the same for
-# every run of every algorithm); n_timesteps only sets the schedule. ValidationCallback: 50 fixed
+# every run of every algorithm); n_timesteps sets the schedule and must lie beyond what the budget
+# reaches (1.5e6: at 30 CPU-minutes PPO reaches about 1.3 M steps; with 1e6 the 30-minute runs
+# ended on the schedule after about 23 CPU-minutes, below the budget). ValidationCallback: 50 fixed
 # draws of the training distribution (never the frozen test family), best_model.zip by return.
 CorridorTrackingRandom-v0:
   n_envs: 2
-  n_timesteps: !!float 1e6
+  n_timesteps: !!float 1.5e6
   policy: 'MlpPolicy'
   env_wrapper:
     - corridor_env.wrappers.ContactCost

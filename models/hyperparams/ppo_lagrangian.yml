@@ -12,7 +12,7 @@
 # first (validation contact cost within the budget), then return.
 CorridorTrackingRandom-v0:
   n_envs: 2
-  n_timesteps: !!float 1e6
+  n_timesteps: !!float 1.5e6
   policy: 'MlpPolicy'
   env_wrapper:
     - corridor_env.wrappers.ContactCost
