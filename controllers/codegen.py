@@ -33,8 +33,8 @@ __all__ = ["CODEGEN_FLAGS", "LIB_SUFFIX", "casadi_directory", "generate_source",
 
 logger = logging.getLogger(__name__)
 
-#: Optimisation flags of the generated solvers: -O1 compiles ``improved`` in about 25 s with
-#: 0.7 GB of compiler memory; -O3 is about 7 % faster per call for twice the memory.
+#: Optimisation flags of the generated solvers: -O1 compiles ``improved`` in about 21 s (quiet
+#: 2-core machine) with 0.7 GB of compiler memory; -O3 needs about twice the memory.
 CODEGEN_FLAGS = ("-O1",)
 #: Suffix of a compiled solver library.
 LIB_SUFFIX = ".so"
@@ -53,7 +53,8 @@ def casadi_directory() -> Path:
 def generate_source(function: ca.Function, directory: Path, name: str | None = None) -> Path:
     """Write the C source (and header) of ``function`` into ``directory``; returns the ``.c``.
 
-    The file is named ``<function name>_gen.c``; the function keeps its own name as C symbol."""
+    The file is named ``name`` + ``.c`` (default ``<function name>_gen.c``); the function keeps
+    its own name as C symbol."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     stem = name or f"{function.name()}_gen"
@@ -129,6 +130,8 @@ class GeneratedFunction:
         checkout = lib[f"{name}_checkout"]
         checkout.restype = ctypes.c_int
         self._mem = int(checkout())
+        if self._mem < 0:
+            raise OSError(f"{self.library.name}: no free working memory for {name}")
         call = lib[name]
         call.restype = ctypes.c_int
         call.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,

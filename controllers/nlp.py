@@ -253,7 +253,7 @@ class GeneratedStep:
         return out[:-3].copy()
 
     def stats(self) -> dict[str, Any]:
-        """The verdict of the last call (module doc of :class:`GeneratedStep`)."""
+        """The verdict of the last call (see the class doc)."""
         return self._stats
 
     def __getstate__(self) -> dict[str, Any]:
@@ -798,13 +798,17 @@ class NLPProblem:
                 self.step = GeneratedStep(path, self.theta, self, checked)
                 self.compiled = True
                 return
-            except (OSError, AttributeError) as exc:  # a damaged library: build it again
+            except OSError as exc:  # a damaged library (not loadable): build it again
                 logger.warning("NMPC: cached %s unreadable (%s), compiling again", path, exc)
-                with build_lock(path):
-                    path.unlink(missing_ok=True)
         with build_lock(path):
-            if not path.is_file():  # else built by another process while this one waited
-                self._build_library(path, checked)
+            if path.is_file():  # built by another process while this one waited, or damaged
+                try:
+                    self.step = GeneratedStep(path, self.theta, self, checked)
+                    self.compiled = True
+                    return
+                except OSError:
+                    path.unlink()
+            self._build_library(path, checked)
         self.step = GeneratedStep(path, self.theta, self, checked)
         self.compiled = True
 

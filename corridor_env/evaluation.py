@@ -191,8 +191,15 @@ def task_key(case: Case, label: str, policy: Any, seed: int) -> str:
 
 
 def _identity(policy: Any) -> str:
+    """What a policy value stands for: a name, a dataclass factory's fields (e.g. a registry
+    ``ControllerSpec``: its name, overrides and env keywords), or a function's qualified name with
+    a ``functools.partial``'s arguments."""
+    import dataclasses
+
     if isinstance(policy, str):
         return policy
+    if dataclasses.is_dataclass(policy) and not isinstance(policy, type):
+        return f"{type(policy).__module__}.{type(policy).__qualname__}{policy!r}"
     func = getattr(policy, "func", policy)  # functools.partial
     name = f"{getattr(func, '__module__', '')}.{getattr(func, '__qualname__', type(func).__name__)}"
     args = getattr(policy, "args", ())
@@ -455,17 +462,23 @@ def evaluate(
             if path.is_file():
                 try:
                     loaded = [EpisodeRecord.from_json(d) for d in json.loads(path.read_text())]
+                    if (len(loaded) != len(c.episodes) or any(r.case != c.name or r.label != label
+                                                              for r in loaded)):
+                        raise ValueError("its episodes are not the task's")
                 except (ValueError, KeyError, TypeError) as exc:
                     logger.warning("checkpoint %s unreadable (%s): running its task again", path, exc)
+                    loaded = None
             if loaded is None:
                 todo.append((c, label))
             else:
                 done += loaded
         logger.info("checkpoint %s: %d of %d tasks done, %d to run", ckpt, len(tasks) - len(todo),
                     len(tasks), len(todo))
+        loaded_tasks = len(tasks) - len(todo)
         tasks_run = todo
     else:
         tasks_run = tasks
+        loaded_tasks = 0
     t0 = time.perf_counter()
     if n_jobs == 1:
         it: Iterable[list[EpisodeRecord]] = (
@@ -490,8 +503,11 @@ def evaluate(
             c = next(x for x in cases if x.name == recs[0].case)
             path = ckpt / f"{task_key(c, recs[0].label, policies[recs[0].label], seed)}.json"
             tmp = path.with_suffix(".tmp")
-            tmp.write_text(json.dumps([r.to_json() for r in recs]))
-            os.replace(tmp, path)
+            try:
+                tmp.write_text(json.dumps([r.to_json() for r in recs]))
+                os.replace(tmp, path)
+            except OSError as exc:  # the results are kept; only the resumability is lost
+                logger.warning("checkpoint %s not written (%s)", path, exc)
     wall = time.perf_counter() - t0
     order = {c.name: i for i, c in enumerate(cases)}
     labels = list(policies)
@@ -499,7 +515,8 @@ def evaluate(
     logger.info("%d episodes of %d tasks in %.1f s", len(episodes), len(tasks), wall)
     return EvaluationResult(cases, labels, episodes, wall,
                             {"seed": int(seed), "n_jobs": n_jobs, "n_samples": n_samples,
-                             "n_tasks": len(tasks), "wall_time_s": wall})
+                             "n_tasks": len(tasks), "wall_time_s": wall,
+                             "tasks_from_checkpoint": loaded_tasks})
 
 
 def check_n_jobs(n_jobs: Any) -> int:

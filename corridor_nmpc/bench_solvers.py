@@ -421,9 +421,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.readme is not None:
         from corridor_env.report import replace_marked_block
 
-        words = ["corridor-nmpc", "bench", "solvers", *(argv if argv is not None else sys.argv[1:])]
-        drop = {"--readme", "--out", str(args.readme), str(args.out)}  # where it writes: not the run
-        command = " ".join(w for w in words if w not in drop and not w.startswith(("--readme=", "--out=")))
+        words, skip = [], False
+        for w in (argv if argv is not None else sys.argv[1:]):  # where it writes is not the run
+            if skip:
+                skip = False
+            elif w in ("--out", "--readme"):
+                skip = True
+            elif not w.startswith(("--out=", "--readme=")):
+                words.append(w)
+        command = " ".join(["corridor-nmpc", "bench", "solvers", *words])
         replace_marked_block(args.readme, "bench-solvers", readme_block(result, command))
         print(f"rewrote the bench-solvers block of {args.readme}")
     return 0

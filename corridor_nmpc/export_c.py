@@ -95,6 +95,11 @@ _API_C = """/* Wrapper of the generated solver: working memory and the KKT verdi
 static const casadi_real **arg_; static casadi_real **res_;
 static casadi_int *iw_; static casadi_real *w_; static int mem_ = -1;
 
+static void release_work(void) {
+  free(arg_); free(res_); free(iw_); free(w_);
+  arg_ = 0; res_ = 0; iw_ = 0; w_ = 0;
+}
+
 int nmpc_init(void) {
   casadi_int sz_arg, sz_res, sz_iw, sz_w;
   if (mem_ >= 0) return 0;
@@ -103,10 +108,11 @@ int nmpc_init(void) {
   res_ = calloc(sz_res > 0 ? sz_res : 1, sizeof(*res_));
   iw_ = calloc(sz_iw > 0 ? sz_iw : 1, sizeof(*iw_));
   w_ = calloc(sz_w > 0 ? sz_w : 1, sizeof(*w_));
-  if (!arg_ || !res_ || !iw_ || !w_) return 1;
+  if (!arg_ || !res_ || !iw_ || !w_) { release_work(); return 1; }
   nmpc_step_incref();
   mem_ = nmpc_step_checkout();
-  return mem_ < 0;
+  if (mem_ < 0) { nmpc_step_decref(); release_work(); return 1; }
+  return 0;
 }
 
 /* The test of NLPProblem.kkt_verdict: violation <= tol and
@@ -133,9 +139,9 @@ int nmpc_solve(const double *w0, const double *p, const double *lam_w0, const do
   return converged(out) ? NMPC_SOLVED : NMPC_NOT_CONVERGED;
 }
 
-void nmpc_free(void) {
+void nmpc_free(void) {  /* safe to call twice */
   if (mem_ >= 0) { nmpc_step_release(mem_); nmpc_step_decref(); mem_ = -1; }
-  free(arg_); free(res_); free(iw_); free(w_);
+  release_work();
 }
 """
 
@@ -220,9 +226,14 @@ int main(void) {
       for (i = 0; i < NMPC_N_W; ++i) { w[i] = out[nmpc_shift_w[i]]; lw[i] = out[NMPC_N_W + nmpc_shift_w[i]]; }
       for (i = 0; i < NMPC_N_G; ++i) lg[i] = out[2 * NMPC_N_W + nmpc_shift_g[i]];
     } else {
-      /* fallback: the previous plan shifted one step (w already holds it) */
+      /* fallback: the previous plan shifted one step (w already holds it), shifted once more
+         with its multipliers for the next warm start */
+      double tmp_w[NMPC_N_W], tmp_l[NMPC_N_W], tmp_g[NMPC_N_G > 0 ? NMPC_N_G : 1];
       tau[0] = w[0]; tau[1] = w[1];
-      for (i = 0; i < NMPC_N_W; ++i) w[i] = w[nmpc_shift_w[i]];
+      for (i = 0; i < NMPC_N_W; ++i) { tmp_w[i] = w[nmpc_shift_w[i]]; tmp_l[i] = lw[nmpc_shift_w[i]]; }
+      for (i = 0; i < NMPC_N_G; ++i) tmp_g[i] = lg[nmpc_shift_g[i]];
+      memcpy(w, tmp_w, sizeof(tmp_w)); memcpy(lw, tmp_l, sizeof(tmp_l));
+      if (NMPC_N_G > 0) memcpy(lg, tmp_g, NMPC_N_G * sizeof(double));
     }
     apply_torques(tau);
   }
@@ -232,10 +243,10 @@ int main(void) {
 """
 
 _MAKEFILE = """# Builds the exported NMPC solver with a plain C compiler (no Python, no CasADi).
-CC ?= cc
+# CC: make's default (cc) or yours
 CFLAGS ?= -O1
 CPPFLAGS += -Iinclude
-LDLIBS = lib/libdaqpstat.a -lm
+LDLIBS += lib/libdaqpstat.a -lm
 
 all: libnmpc.a example replay
 

@@ -64,10 +64,10 @@ def test_generated_solver_gives_the_closed_loop_of_sqpmethod(shared_cache, monke
     env2 = gym.make("CorridorTracking-v0", scenario="recovery_line")
     o1, _ = env.reset(seed=0)
     o2, _ = env2.reset(seed=0)
-    for _ in range(20):
+    for k in range(20):
         a1, _ = gen.predict(o1, deterministic=True)
         a2, _ = again.predict(o2, deterministic=True)
-        assert np.array_equal(a1, a2)
+        assert np.array_equal(a1, a2) and np.array_equal(a1, a_gen[k])  # and the first run's
         o1 = env.step(a1)[0]
         o2 = env2.step(a2)[0]
 

@@ -270,5 +270,22 @@ def test_a_checkpointed_evaluation_resumes_with_the_same_numbers(tmp_path):
     # another seed is another task
     evaluate(policies, cases[:1], seed=4, progress=False, keep_series=False, checkpoint=ckpt)
     assert len(sorted(ckpt.glob("*.json"))) == 6
+    # a label that now stands for another controller, or for the same one with other overrides,
+    # is another task (the registry's names resolve to specs whose fields are in the key)
+    from corridor_env.evaluation import task_key
+    from corridor_nmpc.experiments import resolve_policies
+
+    specs = [resolve_policies({"k": v})["k"] for v in ("kanayama_tl", "kanayama")]
+    keys = {task_key(cases[0], "k", spec, 3) for spec in specs}
+    assert len(keys) == 2
+    n = len(sorted(ckpt.glob("*.json")))
+    other = evaluate({"k": "kanayama"}, cases[:1], seed=3, progress=False, keep_series=False, checkpoint=ckpt)
+    assert len(sorted(ckpt.glob("*.json"))) == n + 1
+    assert untimed(other)[0][3] == untimed(plain)[2][3]  # kanayama's episodes, not kanayama_tl's
+    # a file whose episodes are not the task's (here: empty) is run again
+    files = sorted(ckpt.glob("*.json"))
+    files[0].write_text("[]")
+    evaluate(policies, cases, seed=3, progress=False, keep_series=False, checkpoint=ckpt)
+    assert json.loads(files[0].read_text()) != []
     with pytest.raises(ValueError, match="keep_series"):
         evaluate(policies, cases, progress=False, checkpoint=ckpt)
