@@ -107,7 +107,7 @@ def clear_cache(path: Path | None = None) -> int:
         return 0
     freed = 0
     for p in path.iterdir():
-        if p.is_file() and p.name.endswith((*SUFFIXES, ".lock", ".tmp")):
+        if p.is_file() and p.name.endswith((*SUFFIXES, ".lock", ".tmp", ".so.json")):
             freed += p.stat().st_size
             p.unlink()
         elif p.is_dir() and (p.name.startswith("build") or p.name.endswith(".d")):

@@ -41,6 +41,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import hashlib
+import json
 import logging
 import math
 import os
@@ -824,9 +825,15 @@ class NLPProblem:
             tmp_lib = tmp / path.name
             codegen.compile_library(src, tmp_lib, s.solver.c_compiler)
             os.replace(tmp_lib, path)
-        logger.warning("NMPC: compiled the %s %s solver in %.1f s", s.name, s.solver.name,
-                       time.perf_counter() - t0)
+        seconds = time.perf_counter() - t0
+        logger.warning("NMPC: compiled the %s %s solver in %.1f s", s.name, s.solver.name, seconds)
         self.built = True
+        about = {"built_for": s.name, "solver": s.solver.name, "shooting": s.shooting,
+                 "horizon": self.N, "casadi": ca.__version__, "compile_s": round(seconds, 1)}
+        try:  # what the artifact is, for `corridor-nmpc cache info` (not read back as code)
+            path.with_name(path.name + ".json").write_text(json.dumps(about) + "\n")
+        except OSError:
+            pass
 
     def _cache_key(self, nlp: dict[str, Any]) -> str:
         """sha256 of the NLP graph, its bounds (functions of theta), solver options, CasADi

@@ -9,6 +9,7 @@ both parameter sets); later runs load it.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from typing import Any
 
@@ -49,7 +50,16 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser | None = None)
     for path, size in entries:
         libs = path.with_name(path.name.removesuffix(".casadi") + ".d")
         lib_size = sum(f.stat().st_size for f in libs.glob("*") if f.is_file()) if libs.is_dir() else 0
-        sys.stdout.write(f"  {path.name}  {_size(size + lib_size)}\n")
+        about = path.with_name(path.name + ".json")
+        desc = ""
+        if about.is_file():
+            try:
+                d = json.loads(about.read_text())
+                desc = (f"  ({d['built_for']} {d['solver']}, {d['shooting']} shooting, N = {d['horizon']}, "
+                        f"compiled in {d['compile_s']} s)")
+            except (ValueError, KeyError, TypeError):
+                desc = ""
+        sys.stdout.write(f"  {path.name}  {_size(size + lib_size)}{desc}\n")
     sys.stdout.write(f"  {len(entries)} artifact(s), {_size(total)} in all\n")
     return 0
 

@@ -18,13 +18,19 @@ def test_info_and_clear(tmp_path, monkeypatch, capsys):
     (cache / "nmpc_improved_sqp_0123.d").mkdir()
     (cache / "nmpc_improved_sqp_0123.d" / "lib.so").write_bytes(b"y" * 3000)
     (cache / "nmpc_improved_sqp_0123.casadi.lock").write_bytes(b"")
+    (cache / "nmpc_sqp_gen_4567.so").write_bytes(b"z" * 1000)  # a generated solver and its note
+    (cache / "nmpc_sqp_gen_4567.so.json").write_text(
+        '{"built_for": "soft_fixed", "solver": "sqp", "shooting": "single", "horizon": 20, '
+        '"casadi": "3.8.2", "compile_s": 20.9}')
     (cache / "unrelated.txt").write_text("kept")
     assert main(["cache", "info"]) == 0
     out = capsys.readouterr().out
-    assert "nmpc_improved_sqp_0123.casadi  5.0 kB" in out and "1 artifact(s)" in out
+    assert "nmpc_improved_sqp_0123.casadi  5.0 kB" in out and "2 artifact(s)" in out
+    note = "(soft_fixed sqp, single shooting, N = 20, compiled in 20.9 s)"
+    assert f"nmpc_sqp_gen_4567.so  1.0 kB  {note}" in out
     assert "yours only" in out
     assert main(["cache", "clear"]) == 0
-    assert "removed 5.0 kB" in capsys.readouterr().out
+    assert "removed 6.1 kB" in capsys.readouterr().out
     assert sorted(p.name for p in cache.iterdir()) == ["unrelated.txt"]
 
 
