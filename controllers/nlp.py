@@ -95,7 +95,7 @@ JIT_FLAGS = ("-O1",)
 #: body-row variants run uncompiled.
 JIT_MAX_INSTRUCTIONS = 3000
 #: Bump when the cached files' layout changes.
-_CACHE_FORMAT = 3
+_CACHE_FORMAT = 4
 
 logger = logging.getLogger(__name__)
 

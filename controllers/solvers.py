@@ -139,7 +139,9 @@ class SolverOptions:
     def casadi_options(self, shooting: str = "single") -> dict[str, Any]:
         """``nlpsol`` options: expanded SX, no output on stdout, no exception on failure (the
         JIT options are added by ``controllers.nlp``)."""
-        common: dict[str, Any] = {"expand": True, "print_time": False, "error_on_fail": False}
+        # calc_lam_p: the multipliers of the parameters are never used (an adjoint sweep per solve)
+        common: dict[str, Any] = {"expand": True, "print_time": False, "error_on_fail": False,
+                                  "calc_lam_p": False}
         if self.name == "ipopt":
             ipopt: dict[str, Any] = {
                 "linear_solver": "mumps",
