@@ -210,11 +210,9 @@ class GeneratedStep:
 
     checked = True
 
-    def __init__(self, library: Path, theta: np.ndarray, problem: NLPProblem,
-                 function: ca.Function) -> None:
+    def __init__(self, library: Path, theta: np.ndarray, problem: NLPProblem) -> None:
         self.library = Path(library)
         self.theta = theta
-        self.function = function  # the uncompiled checked step (same inputs and outputs)
         self._verdict = problem.kkt_verdict
         self._n_w, self._n_g, self._n_p = problem.n_w, problem.n_g, problem.n_p
         self._fn = codegen.GeneratedFunction(self.library, "nmpc_step")
@@ -786,32 +784,36 @@ class NLPProblem:
 
     def _generated_step(self, nlp: dict[str, Any]) -> None:
         """The whole solver call as generated C (:class:`GeneratedStep`), loaded from the cache
-        or generated, compiled and stored (one process at a time per artifact)."""
+        or generated, compiled and stored (one process at a time per artifact: the others wait
+        on its lock, then load it). The uncompiled solver is built only to generate the C."""
         s = self.settings
         root = check_cache_dir()
         stem = f"nmpc_{s.solver.name}_gen_{self._cache_key(nlp)}"
         path = root / f"{stem}{codegen.LIB_SUFFIX}"
         self.cache_file = path
-        self.solver, plain = self._make_step(nlp, {})
-        checked = self.checked_step(plain)
-        if path.is_file():
-            try:
-                self.step = GeneratedStep(path, self.theta, self, checked)
-                self.compiled = True
-                return
-            except OSError as exc:  # a damaged library (not loadable): build it again
-                logger.warning("NMPC: cached %s unreadable (%s), compiling again", path, exc)
-        with build_lock(path):
-            if path.is_file():  # built by another process while this one waited, or damaged
-                try:
-                    self.step = GeneratedStep(path, self.theta, self, checked)
-                    self.compiled = True
-                    return
-                except OSError:
-                    path.unlink()
-            self._build_library(path, checked)
-        self.step = GeneratedStep(path, self.theta, self, checked)
+        self.solver = None
+        step = self._load_library(path, warn=True)
+        if step is None:
+            with build_lock(path):
+                step = self._load_library(path)  # built by another process while this one waited
+                if step is None:
+                    path.unlink(missing_ok=True)  # missing, or damaged
+                    self.solver, plain = self._make_step(nlp, {})
+                    self._build_library(path, self.checked_step(plain))
+                    step = GeneratedStep(path, self.theta, self)
+        self.step = step
         self.compiled = True
+
+    def _load_library(self, path: Path, warn: bool = False) -> GeneratedStep | None:
+        """The cached generated solver, or None (missing, or not loadable: built again)."""
+        if not path.is_file():
+            return None
+        try:
+            return GeneratedStep(path, self.theta, self)
+        except OSError as exc:  # a damaged library
+            if warn:
+                logger.warning("NMPC: cached %s unreadable (%s), compiling again", path, exc)
+            return None
 
     def _build_library(self, path: Path, checked: ca.Function) -> None:
         """Generate the C of ``checked`` and compile it into ``path`` (temporaries removed)."""
