@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from corridor_env.env_ids import RANDOM_ENV_ID
-from corridor_nmpc.argtypes import positive_int
+from corridor_nmpc.argtypes import non_negative_int, positive_int, worker_count
 
 logger = logging.getLogger("corridor_nmpc")
 
@@ -63,31 +63,8 @@ class _Formatter(argparse.RawDescriptionHelpFormatter):
 
 
 # ---------------------------------------------------------------------------- argument types
-_positive_int = positive_int
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {value}")
-    return value
-
-
-def _jobs(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if value == 0 or value < -1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer or -1 (all cores), got {value}")
-    return value
-
-
 def _samples(text: str) -> int:
-    value = _positive_int(text)
+    value = positive_int(text)
     if value < 2:
         raise argparse.ArgumentTypeError(f"must be at least 2 (the initial state and one step), got {value}")
     return value
@@ -164,7 +141,7 @@ def _add_reproduce(sub: Any) -> None:
                        "tables.json ({scenario: {controller: metrics | null}}, multi-IC as mean/std, "
                        "null = N/A), tables.md, runs.json and one figure per table.")
     p.add_argument("--out", type=Path, default=Path("results/paper"), help="output directory")
-    p.add_argument("--jobs", "--n-jobs", dest="jobs", type=_jobs, default=2,
+    p.add_argument("--jobs", "--n-jobs", dest="jobs", type=worker_count, default=2,
                    help="parallel worker processes (-1: all cores)")
     p.add_argument("--solver", default="sqp", choices=_solver_choices(),
                    help="NMPC solver (sqp: the fast default; ipopt: the paper's settings)")
@@ -222,8 +199,8 @@ def _add_compare(sub: Any) -> None:
                    help="solver of every NMPC controller (default: the NMPC default)")
     p.add_argument("--n-samples", type=_samples, default=None,
                    help="override the episode length (quick runs)")
-    p.add_argument("--n-jobs", type=_jobs, default=2, help="parallel worker processes (-1: all cores)")
-    p.add_argument("--seed", type=_non_negative_int, default=0, help="episode seed")
+    p.add_argument("--n-jobs", type=worker_count, default=2, help="parallel worker processes (-1: all cores)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="episode seed")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.set_defaults(func=_compare)
 
@@ -271,7 +248,7 @@ def _add_robustness(sub: Any) -> None:
                        "robustness.md and the plots. See corridor_env.sweep.")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--quick", action="store_true", help="tiny grid (under a minute)")
-    p.add_argument("--n-ic", type=_positive_int, default=None,
+    p.add_argument("--n-ic", type=positive_int, default=None,
                    help="seeded initial conditions per cell (default 50; 3 with --quick)")
     p.add_argument("--n-samples", type=_samples, default=None,
                    help="episode length in samples (default: the scenario's; 40 with --quick)")
@@ -282,7 +259,7 @@ def _add_robustness(sub: Any) -> None:
     p.add_argument("--axes", nargs="+", default=None, choices=AXES, help="subset of the axes")
     p.add_argument("--models", type=Path, default=None,
                    help="directory of RL model directories to include (default: the shipped models)")
-    p.add_argument("--n-jobs", type=_jobs, default=-1,
+    p.add_argument("--n-jobs", type=worker_count, default=-1,
                    help="parallel workers (-1: all cores or cluster workers)")
     p.add_argument("--replot", action="store_true",
                    help="only rewrite robustness.md and the plots from OUT/robustness.json")
@@ -400,12 +377,12 @@ def _add_delay(sub: Any) -> None:
                        "n-ic seeded initial conditions per cell. Writes delay.json (every episode's "
                        "metrics) and delay.md (the tables).")
     p.add_argument("--out", type=Path, required=True, help="output directory")
-    p.add_argument("--n-ic", type=_positive_int, default=50, help="seeded initial conditions per cell")
+    p.add_argument("--n-ic", type=positive_int, default=50, help="seeded initial conditions per cell")
     p.add_argument("--n-samples", type=_samples, default=None,
                    help="episode length in samples (default: the scenario's)")
     p.add_argument("--scenarios", nargs="+", default=list(DELAY_SCENARIOS), choices=DELAY_SCENARIOS,
                    metavar="NAME", help="scenarios (default: " + " ".join(DELAY_SCENARIOS) + ")")
-    p.add_argument("--n-jobs", type=_jobs, default=-1, help="parallel workers (-1: all cores)")
+    p.add_argument("--n-jobs", type=worker_count, default=-1, help="parallel workers (-1: all cores)")
     p.add_argument("--backend", default="loky", choices=BACKENDS, help="joblib backend")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="--backend dask: the distributed scheduler (default: a LocalCluster)")
@@ -452,7 +429,7 @@ def _add_rl_report(sub: Any) -> None:
                    help="models directory to export into (default: the shipped models directory)")
     p.add_argument("--readme", type=Path, default=None, help="README whose generated RL block is rewritten")
     p.add_argument("--budget", default="", help="the declared training budget, quoted in the report")
-    p.add_argument("--n-jobs", type=_positive_int, default=2, help="parallel workers")
+    p.add_argument("--n-jobs", type=positive_int, default=2, help="parallel workers")
     p.set_defaults(func=_rl_report)
 
 
