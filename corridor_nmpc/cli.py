@@ -304,6 +304,14 @@ def _run_on_backend(parser: argparse.ArgumentParser, backend_name: str, address:
         parser.error(f"{flag} {address}: {exc}")
 
 
+def _replot(parser: argparse.ArgumentParser, path: Path, write: Callable[..., Any]) -> int:
+    """``--replot``: rewrite the tables and plots of a saved document (``path``) beside it."""
+    if not path.is_file():
+        parser.error(f"--replot: {path} does not exist")
+    write(json.loads(path.read_text()), path.parent, tables_only=True)
+    return 0
+
+
 def _robustness(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from controllers.registry import names as registered
     from corridor_env.report import write_sweep
@@ -311,11 +319,7 @@ def _robustness(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
     from corridor_nmpc.experiments import run_sweep
 
     if args.replot:
-        path = args.out / "robustness.json"
-        if not path.is_file():
-            parser.error(f"--replot: {path} does not exist")
-        write_sweep(json.loads(path.read_text()), args.out, tables_only=True)
-        return 0
+        return _replot(parser, args.out / "robustness.json", write_sweep)
     if args.models is not None:
         if not args.models.is_dir():
             parser.error(f"--models {args.models}: no such directory")
@@ -397,11 +401,7 @@ def _delay(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from corridor_nmpc.experiments import delay_study
 
     if args.replot:
-        path = args.out / "delay.json"
-        if not path.is_file():
-            parser.error(f"--replot: {path} does not exist")
-        write_delay_study(json.loads(path.read_text()), args.out, tables_only=True)
-        return 0
+        return _replot(parser, args.out / "delay.json", write_delay_study)
     backend_name, address = _backend_args(parser, args)
     out = _out_dir(parser, args.out)
     t0 = time.perf_counter()

@@ -12,6 +12,18 @@ from corridor_nmpc import __version__
 from corridor_nmpc.cli import build_parser, main
 
 
+def usage_error(argv, flag, tmp_path, capsys):
+    """Run ``argv`` ({tmp} = tmp_path, where ``file`` is a file): exit status 2, a message on
+    stderr naming ``flag``, no traceback."""
+    (tmp_path / "file").write_text("not a directory")
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert flag in err and "Traceback" not in err, err
+
+
 @pytest.mark.parametrize("argv, flag", [
     (["compare", "--scenario", "nope", "--out", "{tmp}/o"], "--scenario"),
     (["compare", "--nmpc-solver", "bogus", "--out", "{tmp}/o"], "--nmpc-solver"),
@@ -35,14 +47,7 @@ from corridor_nmpc.cli import build_parser, main
     (["bench", "nope"], "which"),
 ])
 def test_bad_arguments_exit_2_naming_the_flag(argv, flag, tmp_path, capsys):
-    (tmp_path / "file").write_text("not a directory")
-    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
-    with pytest.raises(SystemExit) as exc:
-        main(argv)
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
-    assert flag in err, err
-    assert "Traceback" not in err
+    usage_error(argv, flag, tmp_path, capsys)
     assert not (tmp_path / "o" / "tables.json").exists()  # no work was done
 
 
@@ -86,13 +91,7 @@ def test_console_entry_point_runs_from_any_directory(tmp_path):
     (["list", "extra"], "unrecognized"),
 ])
 def test_more_bad_arguments_exit_2_and_write_nothing(argv, flag, tmp_path, capsys):
-    (tmp_path / "file").write_text("not a directory")
-    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
-    with pytest.raises(SystemExit) as exc:
-        main(argv)
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
-    assert flag in err and "Traceback" not in err, err
+    usage_error(argv, flag, tmp_path, capsys)
     assert not (tmp_path / "o").exists()  # nothing written, not even the directory
 
 
