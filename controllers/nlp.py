@@ -34,6 +34,11 @@ Body-footprint variants (beyond the paper, which bounds the centre only, docs/fo
   circle); with 0.3 m spacing the depth error is at most 0.15^2 / (2 (R - W_aisle/2)) = 8 mm on
   the R = 2 m circle, exact on straight walls. Per side the maximum of the points is taken
   smoothly, nested (conservative by at most 1 mm per nesting, :data:`FOOTPRINT_SMOOTHING`).
+
+Both body variants default to multiple shooting (their records' ``shooting``), where each body row
+depends on its own predicted state only: their derivatives stay small enough to compile
+(:data:`JIT_MAX_INSTRUCTIONS`) and the sparse QP goes to qrqp (warm-started with complementary
+multipliers after an IPOPT solve, :meth:`NLPProblem.complementary_multipliers`).
 """
 
 from __future__ import annotations
@@ -87,15 +92,17 @@ STALL_FACTOR = 10.0
 #: Optimisation flags of the compiled NLP functions (-O1: about 25 s of compiler time and 0.65 GB
 #: for ``improved``; -O2/-O3 are about 7 % faster per step for twice the memory).
 JIT_FLAGS = ("-O1",)
-#: Largest NLP (operations of its objective and constraints, :meth:`NLPProblem.code_size`) that is
-#: compiled; the compiled solver (convexified Hessian, Jacobian, gradient) has about 50x as many.
-#: ``improved``: 2.0e3 (1.0e5 in the solver: about 25 s of compiler time and 0.65 GB at -O1);
-#: ``footprint`` 4.7e3 and ``improved_footprint`` 9.6e3 (3.0e5 and 6.4e5 in the solver: minutes
-#: and 2 GB at -O1, more than 1 GB even at -O0, and their Jacobian alone more than 30 s), so the
-#: body-row variants run uncompiled.
-JIT_MAX_INSTRUCTIONS = 3000
+#: Largest NLP that is compiled, in operations of its first derivatives (the constraint Jacobian
+#: and the objective gradient, :meth:`NLPProblem.code_size`); the generated solver (with the
+#: convexified Hessian) is about ten times larger. Measured at N = 20: ``improved`` 7.8e3 (single
+#: shooting; about 20 s of compiler time and 0.7 GB at -O1), ``improved_footprint`` 2.1e4 with
+#: multiple shooting (its default; about 20 s) but 1.1e5 with single shooting, ``footprint``
+#: 4.7e4 single, 9.0e3 multiple. In single shooting every body row depends on every earlier
+#: input through the smooth maxima over the body points: 16 MB of generated C for
+#: ``improved_footprint`` (minutes and 2.6 GB even at -O0), so those run uncompiled.
+JIT_MAX_INSTRUCTIONS = 30000
 #: Bump when the cached files' layout changes.
-_CACHE_FORMAT = 4
+_CACHE_FORMAT = 5
 
 logger = logging.getLogger(__name__)
 
@@ -634,9 +641,10 @@ class NLPProblem:
                            ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"], jit)
 
     def code_size(self, J: Any, g: Any, w: Any) -> int:
-        """Operations of the NLP's objective and constraints: the measure of its compile cost
-        (:data:`JIT_MAX_INSTRUCTIONS`)."""
-        return int(ca.Function("nlp_size", [w, self._Pfull], [J, g]).n_instructions())
+        """Operations of the NLP's first derivatives (constraint Jacobian, objective gradient):
+        the measure of its compile cost (:data:`JIT_MAX_INSTRUCTIONS`)."""
+        return int(ca.Function("nlp_size", [w, self._Pfull],
+                               [ca.jacobian(g, w), ca.gradient(J, w)]).n_instructions())
 
     def _kkt_function(self, J: Any, g: Any, w: Any) -> None:
         """``_kkt(w, [P; theta], lam_w, lam_g) -> [|grad L|_inf, |grad J|_inf, g]`` (the bound
@@ -717,9 +725,9 @@ class NLPProblem:
             cc = s.solver.c_compiler
             size = self.code_size(J, g, w)
             if size > JIT_MAX_INSTRUCTIONS:
-                logger.info("NMPC: the %s NLP has %d operations (> %d: its solver is too large to "
-                            "compile within 30 s and 1 GB): uncompiled", s.name, size,
-                            JIT_MAX_INSTRUCTIONS)
+                logger.info("NMPC: the %s NLP's derivatives have %d operations (> %d: its solver "
+                            "is too large to compile within 30 s and 1 GB): uncompiled", s.name,
+                            size, JIT_MAX_INSTRUCTIONS)
             elif shutil.which(cc) is None:
                 logger.warning("NMPC: C compiler %r not found, using uncompiled NLP functions", cc)
             else:
@@ -838,8 +846,8 @@ class NLPProblem:
             pass
 
     def _cache_key(self, nlp: dict[str, Any]) -> str:
-        """sha256 of the NLP graph, its bounds (functions of theta), solver options, CasADi
-        version, machine, compiler."""
+        """sha256 of the NLP graph, its bounds (functions of theta), solver options (the
+        settings and the CasADi options they give), CasADi version, machine, compiler."""
         s = self.settings
         h = hashlib.sha256()
         graph = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]])
@@ -851,7 +859,8 @@ class NLPProblem:
         flags = codegen.CODEGEN_FLAGS if s.solver.generate == "solver" else JIT_FLAGS
         for part in (str(_CACHE_FORMAT), ca.__version__, platform.machine(), platform.system(),
                      s.solver.c_compiler, " ".join(flags), repr(solver), s.shooting,
-                     hessian, graph.serialize(), bounds.serialize(), self.lateral.serialize()):
+                     repr(sorted(s.solver.casadi_options(s.shooting).items())), hessian,
+                     graph.serialize(), bounds.serialize(), self.lateral.serialize()):
             h.update(part.encode())
             h.update(b"\0")
         return h.hexdigest()[:24]
@@ -969,6 +978,27 @@ class NLPProblem:
             near = np.isfinite(bound) & (np.abs(w - bound) <= BOUND_TOL * np.maximum(1.0, np.abs(bound)))
             w = np.where(near, bound, w)
         return w
+
+    def complementary_multipliers(self, w: np.ndarray, P: np.ndarray, lam_w: np.ndarray,
+                                  lam_g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The multipliers with those of inactive bounds and rows set to zero (complementarity).
+
+        An interior-point solution (IPOPT) has small nonzero multipliers on every inequality,
+        about mu / slack; an active-set QP solver warm-started with them (qrqp) starts with
+        every such constraint in its working set, a degenerate set it then leaves one
+        constraint per iteration (measured: ``improved_footprint`` with multiple shooting
+        stopped at qrqp's iteration limit on every step after an IPOPT cold start). A bound or
+        row counts as active within :data:`BOUND_TOL` (relative to ``max(1, |bound|)``);
+        equality rows always are."""
+        def active(value: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+            def near(b: np.ndarray) -> np.ndarray:
+                return np.isfinite(b) & (np.abs(value - b) <= BOUND_TOL * np.maximum(1.0, np.abs(b)))
+            return near(lo) | near(hi) | (value < lo) | (value > hi)
+        lam_w = np.where(active(w, self.lbw, self.ubw), lam_w, 0.0)
+        if self.n_g:
+            g = self.constraints(w, P).full().ravel()
+            lam_g = np.where(active(g, self.lbg, self.ubg), lam_g, 0.0)
+        return lam_w, lam_g
 
     def fixed_lateral_errors(self, P: np.ndarray) -> tuple[float, float]:
         """e_lat,0 and e_lat,1 of the NLP's own model and rows (:attr:`fixed_lateral`). Both are

@@ -231,6 +231,11 @@ class NMPCPolicy:
         self._limit = settings.params.torque_limit
         self._budget = settings.solver.budget_s  # deployment deadline (wall s), inf in evaluation
         self._t_start = time.perf_counter()  # wall clock at the call of predict / solve_global
+        # qrqp takes the multipliers it is warm-started with as its initial working set: IPOPT's
+        # interior multipliers of inactive constraints are cleared before they warm-start it
+        # (NLPProblem.complementary_multipliers)
+        self._clear_inactive = (settings.solver.name != "ipopt"
+                                and settings.solver.qp_solver(settings.shooting) == "qrqp")
         # companion problems of the fallback chain, built now so that no step pays for them
         if settings.solver.name != "ipopt":
             for companion in self._companions():
@@ -674,6 +679,8 @@ class NMPCPolicy:
             # its interior point about 1e-7 inside active ones; snapped onto them, so that an
             # SQP warm start from it sees the active bounds as active (NLPProblem.snap_to_bounds)
             w = prob.snap_to_bounds(w)
+            if self._clear_inactive and finite:
+                lam_w, lam_g = prob.complementary_multipliers(w, P, lam_w, lam_g)
         elif getattr(prob.step, "checked", False):
             # generated solver: no status of its own, the verdict is its generated KKT check
             # (GeneratedStep.stats; the same test as NLPProblem.kkt_status)

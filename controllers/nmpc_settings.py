@@ -6,13 +6,12 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from controllers.solvers import SolverOptions
+from controllers.solvers import SHOOTING, SolverOptions
 from controllers.variants import VARIANTS, Variant, get_variant
 from corridor_env.costs import CostWeights, ParameterSet, SlackPenalty
 from corridor_env.geometry import HEADING_REFERENCES
 from corridor_env.params import RobotParams, is_integer
 
-SHOOTING = ("single", "multiple")
 #: Keyword overrides accepted by :func:`settings_from_env` / ``NMPCPolicy.from_env``.
 OVERRIDES = ("horizon", "Q", "R", "Q_T", "rho_base", "gamma", "lambda_lin", "shooting",
              "max_iter", "tol", "qpsol", "convexify", "compiled", "jit", "compiler", "generate", "deadline_s",
@@ -39,10 +38,10 @@ class NMPCSettings:
         solver: solver name and options. ``deadline_s`` is a deployment setting (opt-in, wall
             clock from the call of ``predict``); without it every budget is an iteration limit,
             so that evaluations do not depend on the machine's load.
-        shooting: ``"single"`` (default: inputs and slacks are the decision variables, states
+        shooting: ``"single"`` (inputs and slacks are the decision variables, states
             eliminated; small dense QPs for sqpmethod/daqp) or ``"multiple"`` (predicted states
             too, the model as equality constraints; sparse QPs, suits qrqp). Both solve the same
-            problem; ``corridor-nmpc bench solvers`` measures them side by side.
+            problem; the default is the variant record's (:attr:`~controllers.variants.Variant.shooting`).
         corridor_heading: ``"chord"`` [2.6] (heading of reference samples i -> i+1) or
             ``"tangent"`` (the reference heading theta_ref,i) for the corridor's e_lat,i.
         fallback_penalty: penalty of the variant's fallback problem
@@ -154,7 +153,7 @@ def settings_from_env(env: Any, variant: str | Variant = "improved", solver: str
         penalty=penalty,
         horizon=horizon,
         solver=SolverOptions(name=solver, **solver_kw),
-        shooting=overrides.get("shooting", "single"),
+        shooting=overrides.get("shooting", spec.shooting),
         corridor_heading=getattr(base, "heading_reference", "chord"),
         fallback_penalty=None if fallback is None else resolve_penalty(get_variant(fallback), pset),
         parameter_set=pset.name,

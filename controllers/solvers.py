@@ -26,6 +26,9 @@ from typing import Any
 from corridor_env.params import is_integer, is_real
 
 SOLVERS: tuple[str, ...] = ("sqp", "rti", "ipopt")
+#: Transcriptions of the prediction: ``single`` (states eliminated) or ``multiple`` (states as
+#: decision variables, the model as equality rows).
+SHOOTING: tuple[str, ...] = ("single", "multiple")
 #: QP solvers for ``sqp``/``rti``, both bundled with CasADi: ``daqp`` (dual active set for dense
 #: QPs) and ``qrqp`` (sparse QR active set). ``auto``: daqp with single shooting, qrqp with
 #: multiple shooting.

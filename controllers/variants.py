@@ -18,7 +18,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
-from controllers.solvers import DEADLINE_FRACTION
+from controllers.solvers import DEADLINE_FRACTION, SHOOTING
 from corridor_env.costs import SlackPenalty
 from corridor_env.params import is_integer, is_real
 
@@ -110,6 +110,11 @@ class Variant:
         fallback_variant: the variant whose problem is solved when this one is infeasible or
             failed (``Fallback.FALLBACK_VARIANT`` in the chain), or None.
         fallbacks: the fallback chain, in order (:class:`Fallback`).
+        shooting: the default transcription (``"single"`` or ``"multiple"``,
+            ``NMPCSettings.shooting``; the ``shooting`` override replaces it). Both solve the
+            same NLP; the body-row variants use multiple shooting, where each body row depends
+            on its own predicted state only (in single shooting on every earlier input, which
+            makes their derivatives too large to compile, ``controllers.nlp``).
         doc: one line for listings.
     """
 
@@ -122,6 +127,7 @@ class Variant:
     precheck_fixed_rows: bool = False
     fallback_variant: str | None = None
     fallbacks: tuple[Fallback, ...] = _DEFAULT_CHAIN
+    shooting: str = "single"
     doc: str = ""
 
     def __post_init__(self) -> None:
@@ -149,6 +155,8 @@ class Variant:
             raise ValueError("precheck_fixed_rows applies to hard centre rows only")
         if not all(isinstance(f, Fallback) for f in self.fallbacks):
             raise ValueError(f"fallbacks must be Fallback members, got {self.fallbacks!r}")
+        if self.shooting not in SHOOTING:
+            raise ValueError(f"shooting must be one of {SHOOTING}, got {self.shooting!r}")
         if (self.fallback_variant is None) == (Fallback.FALLBACK_VARIANT in self.fallbacks):
             raise ValueError("fallback_variant must be given exactly when the chain has "
                              "Fallback.FALLBACK_VARIANT")
@@ -184,12 +192,12 @@ _RECORDS = (
     Variant("improved", CentreRows.SOFT, penalty="improved", paper=True,
             doc="soft corridor, linear + quadratic + cubic penalty [2.11-2.13]"),
     Variant("footprint", CentreRows.NONE, body=BodyRows(edge_points=0, margin=None),
-            penalty="improved", deadline_fraction=None,
+            penalty="improved", deadline_fraction=None, shooting="multiple",
             doc="body corners against W_aisle/2 - d_margin + S_i in place of the centre corridor"),
     Variant("improved_footprint", CentreRows.SOFT,
             body=BodyRows(edge_points=BODY_EDGE_POINTS, margin=BODY_MARGIN, own_slack=True,
                          lambda_lin=BODY_LAMBDA_LIN),
-            penalty="improved", deadline_fraction=None,
+            penalty="improved", shooting="multiple",
             doc="improved centre corridor and body rows against the walls (exact penalty)"),
 )
 

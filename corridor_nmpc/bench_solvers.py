@@ -7,7 +7,8 @@ median wall times per ``predict`` (to ``compiled``, the default, and to ``ipopt`
 default (the NLP's functions compiled, inside CasADi's ``sqpmethod``); ``sqp`` the uncompiled
 path. ``--ratios-only`` runs this part alone.
 
-Part 1 (the paper's recovery scenarios, 631 samples): for every variant and solver
+Part 1 (the paper's recovery scenarios by default, ``--scenarios`` for others; 631 samples, or
+each scenario's own length with ``--n-samples 0``): for every variant and solver
 configuration, one closed loop per scenario; per configuration: median, p99 and max of the CPU
 time of ``predict`` (the controller's thread) and of its wall time, the warm-started steps that
 needed an IPOPT retry, the cold starts, the steps over the real-time budget
@@ -62,6 +63,9 @@ CAMPAIGN_SCENARIOS = ("nominal_line", "nominal_circle", "recovery_line", "recove
 #: default (compiled NLP functions in CasADi's sqpmethod), ``ipopt`` the paper's solver.
 CONFIGS: dict[str, dict[str, Any]] = {
     "sqp": {"solver": "sqp", "compiled": False},
+    # single shooting, uncompiled: the body-row variants' previous default (the paper's
+    # variants use single shooting anyway: for them the same as sqp)
+    "sqp_single": {"solver": "sqp", "compiled": False, "shooting": "single"},
     "compiled": {"solver": "sqp", "compiled": True},
     "functions": {"solver": "sqp", "compiled": True, "generate": "functions"},
     "rti": {"solver": "rti", "compiled": True},
@@ -76,7 +80,8 @@ MISMATCH = {"payload_mass": (0.0, 100.0), "rolling_resistance": (0.0, 0.02),
 RANDOM_RANGE = (0.12, 0.3)
 TARGETS = {"retry_pct_paper": 0.0, "retry_pct_random": 0.5, "p99_ms_recovery": 1.0,
            "median_ms_compiled_improved": 0.25, "median_ms_rti": 0.15,
-           "median_ms_footprint": 0.6, "p99_ms_footprint": 5.0, "agreement_m": 1e-6}
+           "median_ms_footprint": 1.0, "p99_ms_footprint": 5.0, "max_ms_footprint": 50.0,
+           "agreement_m": 1e-6}
 
 
 @dataclass
@@ -166,7 +171,8 @@ def bench_ratios(variants: list[str], configs: list[str], n_samples: int,
     for variant in tqdm(variants, desc="side by side", disable=not progress):
         envs, pols, walls, cpus = {}, {}, {}, {}
         for config in configs:
-            envs[config] = gym.make(ENV_ID, scenario="recovery_line", n_samples=n_samples)
+            envs[config] = gym.make(ENV_ID, scenario="recovery_line",
+                                    **({"n_samples": n_samples} if n_samples else {}))
             pols[config], _ = make_policy(envs[config], variant, config)
             walls[config], cpus[config] = [], []
         obs = {c: envs[c].reset(seed=0)[0] for c in configs}
@@ -209,14 +215,17 @@ def fatrop_status() -> dict[str, Any]:
 
 
 def bench_paper(variants: list[str], configs: list[str], n_samples: int,
-                progress: bool) -> dict[str, Any]:
-    """Part 1: every variant x configuration alone on the recovery scenarios."""
+                progress: bool, scenarios: tuple[str, ...] = SCENARIOS,
+                reference: str = REFERENCE) -> dict[str, Any]:
+    """Part 1: every variant x configuration alone on each of ``scenarios`` (``n_samples`` 0:
+    each scenario's own length); closed loops compared with the ``reference`` configuration's."""
     out: dict[str, Any] = {}
     cases = [(v, c) for v in variants for c in configs]
+    length = {} if n_samples == 0 else {"n_samples": n_samples}
     for variant, config in tqdm(cases, desc="paper scenarios", disable=not progress):
         per_scen = {}
-        for scenario in SCENARIOS:
-            env = gym.make(ENV_ID, scenario=scenario, n_samples=n_samples)
+        for scenario in scenarios:
+            env = gym.make(ENV_ID, scenario=scenario, **length)
             pol, build_s = make_policy(env, variant, config)
             run = Run()
             run_loops(env, pol, [{}], run)
@@ -228,13 +237,13 @@ def bench_paper(variants: list[str], configs: list[str], n_samples: int,
             per_scen[scenario] = row
         out.setdefault(variant, {})[config] = per_scen
     for by_cfg in out.values():
-        ref = by_cfg.get(REFERENCE)
+        ref = by_cfg.get(reference)
         for by_scen in by_cfg.values():
             for scenario, row in by_scen.items():
                 if ref is not None:
                     a = np.asarray(row["e_lat"])
                     b = np.asarray(ref[scenario]["e_lat"])
-                    row["max_abs_de_lat_vs_ipopt_m"] = float(np.max(np.abs(a - b)))
+                    row["max_abs_de_lat_vs_reference_m"] = float(np.max(np.abs(a - b)))
         for by_scen in by_cfg.values():
             for row in by_scen.values():
                 del row["e_lat"]
@@ -268,11 +277,12 @@ def bench_campaigns(variants: list[str], steps: int, episode_steps: int,
 
 def to_markdown(result: dict[str, Any]) -> str:
     """Markdown tables of :func:`run` output."""
+    ref = result.get("reference", REFERENCE)
     lines = [f"# NMPC solvers ({result['machine']})", "",
              f"CasADi {result['casadi']}; times in ms per `predict`; CPU = the controller's thread, "
              "wall = elapsed (shared machine). Retries: warm-started steps solved by the IPOPT "
              "retry (cold starts are IPOPT by design and listed apart). de_lat: largest "
-             "closed-loop |e_lat| difference against IPOPT.", ""]
+             f"closed-loop |e_lat| difference against {ref}.", ""]
     lines += ["## Side by side (recovery_line, every configuration stepped in turn)", "",
               "Median wall and CPU time per warm `predict`, and their ratios to `compiled` (the "
               "default) and to `ipopt`, all measured in the same run.", "",
@@ -288,9 +298,10 @@ def to_markdown(result: dict[str, Any]) -> str:
     lines += [""]
     if not result["paper"]:
         return "\n".join(lines) + "\n"
-    lines += ["## Recovery scenarios (631 samples)", "",
+    samples = f"{result['n_samples']} samples" if result["n_samples"] else "full length"
+    lines += [f"## Paper scenarios, each configuration alone ({samples})", "",
               "| variant | config | scenario | CPU median | CPU p99 | CPU max | wall median | "
-              "wall p99 | wall max | retries | cold | deadline missed | de_lat vs IPOPT m | "
+              f"wall p99 | wall max | retries | cold | deadline missed | de_lat vs {ref} m | "
               "compiled | build s |", "|" + "---|" * 15]
     for variant, by_cfg in result["paper"].items():
         for config, by_scen in by_cfg.items():
@@ -300,7 +311,7 @@ def to_markdown(result: dict[str, Any]) -> str:
                     f"{r['cpu_p99_ms']:.3f} | {r['cpu_max_ms']:.2f} | {r['wall_median_ms']:.3f} | "
                     f"{r['wall_p99_ms']:.3f} | {r['wall_max_ms']:.2f} | {r['retries']} | "
                     f"{r['cold_starts']} | {r['deadline_missed']} | "
-                    f"{r.get('max_abs_de_lat_vs_ipopt_m', float('nan')):.1e} | "
+                    f"{r.get('max_abs_de_lat_vs_reference_m', float('nan')):.1e} | "
                     f"{'yes' if r['compiled'] else 'no'} | {r['build_s']:.1f} |")
     if result.get("campaigns"):
         lines += ["", f"## Campaigns, default configuration ({DEFAULT})", "",
@@ -325,8 +336,10 @@ def to_markdown(result: dict[str, Any]) -> str:
 def readme_block(result: dict[str, Any], command: str) -> str:
     """The README's summary of a run: the side-by-side table (wall ms per warm ``predict``, one
     run) and, with the recovery part, the worst p99 and retries per configuration."""
+    samples = result["n_samples"] or 631
+    ref = result.get("reference", REFERENCE)
     lines = [f"Generated by `{command}` ({result['machine']}, CasADi {result['casadi']}, "
-             f"recovery_line, {result['n_samples']} samples, every configuration stepped in turn in "
+             f"recovery_line, {samples} samples, every configuration stepped in turn in "
              "one run; wall ms per warm `predict`, Python included).", "",
              "| variant | config | median ms | p99 ms | IPOPT / config | config / compiled |",
              "|---|---|---|---|---|---|"]
@@ -336,11 +349,13 @@ def readme_block(result: dict[str, Any], command: str) -> str:
             lines.append(f"| {variant} | {config} | {r['wall_median_ms']:.3f} | {r['wall_p99_ms']:.3f} | "
                          f"{inv:.1f} | {r.get('ratio_to_compiled', float('nan')):.2f} |")
     if result.get("paper"):
-        lines += ["", "Each configuration alone on recovery_line and recovery_circle "
-                  f"({result['n_samples']} samples): worst wall p99 and max, IPOPT retries, largest "
-                  "closed-loop |e_lat| difference against IPOPT.", "",
+        scen = result.get("scenarios", list(SCENARIOS))
+        length = f"{result['n_samples']} samples" if result["n_samples"] else "full length"
+        lines += ["", f"Each configuration alone on {', '.join(scen)} "
+                  f"({length}): worst wall median, p99 and max, IPOPT retries, largest "
+                  f"closed-loop |e_lat| difference against {ref}.", "",
                   "| variant | config | wall median ms | wall p99 ms | wall max ms | retries | "
-                  "de_lat vs IPOPT m |", "|---|---|---|---|---|---|---|"]
+                  f"de_lat vs {ref} m |", "|---|---|---|---|---|---|---|"]
         for variant, by_cfg in result["paper"].items():
             for config, by_scen in by_cfg.items():
                 rows = list(by_scen.values())
@@ -349,18 +364,22 @@ def readme_block(result: dict[str, Any], command: str) -> str:
                     f"| {variant} | {config} | {worst['wall_median_ms']:.3f} | "
                     f"{worst['wall_p99_ms']:.3f} | {worst['wall_max_ms']:.2f} | "
                     f"{sum(r['retries'] for r in rows)} | "
-                    f"{max(r.get('max_abs_de_lat_vs_ipopt_m', float('nan')) for r in rows):.1e} |")
+                    f"{max(r.get('max_abs_de_lat_vs_reference_m', float('nan')) for r in rows):.1e} |")
     return "\n".join(lines) + "\n"
 
 
 def run(variants: list[str], configs: list[str], n_samples: int, campaign_steps: int,
-        episode_steps: int, progress: bool = True, paper: bool = True) -> dict[str, Any]:
-    """Both parts; a JSON-ready dict."""
+        episode_steps: int, progress: bool = True, paper: bool = True,
+        scenarios: tuple[str, ...] = SCENARIOS, reference: str = REFERENCE) -> dict[str, Any]:
+    """Every part; a JSON-ready dict (``n_samples`` 0: each scenario's own length)."""
     result: dict[str, Any] = {
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
         "casadi": ca.__version__, "n_samples": n_samples, "configs": CONFIGS,
+        "scenarios": list(scenarios),
         "side_by_side": bench_ratios(variants, configs, n_samples, progress),
-        "paper": bench_paper(variants, configs, n_samples, progress) if paper else {},
+        "reference": reference,
+        "paper": (bench_paper(variants, configs, n_samples, progress, scenarios, reference)
+                  if paper else {}),
         "campaigns": (bench_campaigns(variants, campaign_steps, episode_steps, progress)
                       if campaign_steps > 0 else {}),
         "fatrop": fatrop_status(), "targets": TARGETS,
@@ -377,7 +396,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--configs", nargs="+", default=list(CONFIGS),
                         help=f"solver configurations (default: {' '.join(CONFIGS)})")
     parser.add_argument("--n-samples", type=int, default=631,
-                        help="samples per recovery episode (default: 631)")
+                        help="samples per episode of the side-by-side part and the scenarios, 0 for "
+                             "each scenario's own length (default: 631)")
+    parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS),
+                        help=f"scenarios of the per-configuration part (default: {' '.join(SCENARIOS)})")
+    parser.add_argument("--reference", default=REFERENCE,
+                        help="configuration whose closed loops the others are compared with "
+                             f"(de_lat; default: {REFERENCE})")
     parser.add_argument("--campaign-steps", type=int, default=10_000,
                         help="steps per variant of each campaign, 0 to skip (default: 10000)")
     parser.add_argument("--episode-steps", type=int, default=200,
@@ -402,8 +427,15 @@ def main(argv: list[str] | None = None) -> int:
     bad = sorted(set(args.configs) - set(CONFIGS))
     if bad:
         parser.error(f"unknown configuration(s) {bad}; choose from {list(CONFIGS)}")
-    if args.n_samples < 3:
-        parser.error("--n-samples must be >= 3")
+    if args.n_samples != 0 and args.n_samples < 3:
+        parser.error("--n-samples must be 0 (each scenario's length) or >= 3")
+    from corridor_env.scenarios import SCENARIOS as ALL_SCENARIOS
+
+    if args.reference not in CONFIGS:
+        parser.error(f"--reference: unknown configuration {args.reference!r}; choose from {list(CONFIGS)}")
+    bad = sorted(set(args.scenarios) - set(ALL_SCENARIOS))
+    if bad:
+        parser.error(f"unknown scenario(s) {bad}; choose from {list(ALL_SCENARIOS)}")
     if args.campaign_steps < 0 or args.episode_steps < 1:
         parser.error("--campaign-steps must be >= 0 and --episode-steps >= 1")
     if args.quick:
@@ -411,7 +443,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.ratios_only:
         args.campaign_steps = 0
     result = run(args.variants, args.configs, args.n_samples, args.campaign_steps,
-                 args.episode_steps, progress=not args.no_progress, paper=not args.ratios_only)
+                 args.episode_steps, progress=not args.no_progress, paper=not args.ratios_only,
+                 scenarios=tuple(args.scenarios), reference=args.reference)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_solvers.json").write_text(json.dumps(result, indent=2))
     md = to_markdown(result)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from controllers.cache import CACHE_ENV
 from corridor_nmpc import bench_solvers
 from corridor_nmpc.bench_solvers import main
@@ -29,3 +31,19 @@ def test_side_by_side_ratios(tmp_path, monkeypatch):
     assert all(r["wall_median_ms"] > 0 and r["cpu_median_ms"] >= 0 for r in rows.values())
     assert "| standard | functions |" in (out / "bench_solvers.md").read_text()
     assert not (tmp_path / "cache").exists()
+
+
+def test_scenarios_of_the_per_configuration_part(tmp_path, monkeypatch):
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))
+    out = tmp_path / "bench"
+    assert main(["--variants", "standard", "--configs", "sqp", "--scenarios", "nominal_circle",
+                 "--n-samples", "5", "--campaign-steps", "0", "--no-progress", "--out", str(out)]) == 0
+    result = json.loads((out / "bench_solvers.json").read_text())
+    assert result["scenarios"] == ["nominal_circle"]
+    row = result["paper"]["standard"]["sqp"]
+    assert list(row) == ["nominal_circle"] and row["nominal_circle"]["steps"] == 4
+    assert "| standard | sqp | nominal_circle |" in (out / "bench_solvers.md").read_text()
+    for bad in (["--scenarios", "warehouse"], ["--n-samples", "2"]):
+        with pytest.raises(SystemExit) as exc:
+            main(["--variants", "standard", "--configs", "sqp", *bad, "--out", str(out)])
+        assert exc.value.code == 2

@@ -73,6 +73,23 @@ def test_generated_solver_gives_the_closed_loop_of_sqpmethod(shared_cache, monke
 
 
 @needs_cc
+def test_body_variant_generated_with_multiple_shooting(shared_cache, monkeypatch):
+    """``improved_footprint`` (multiple shooting, qrqp): the generated solver gives the closed
+    loop of sqpmethod, step for step, with the same verdicts."""
+    monkeypatch.setenv(CACHE_ENV, str(shared_cache))
+    env = gym.make("CorridorTracking-v0", scenario="recovery_circle")
+    kw = {"variant": "improved_footprint", "horizon": 6}
+    gen = NMPCPolicy.from_env(env, compiled=True, **kw)
+    assert gen.settings.shooting == "multiple" and isinstance(gen.problem.step, GeneratedStep)
+    plain = NMPCPolicy.from_env(env, compiled=False, **kw)
+    a_gen, s_gen = closed_loop(gen, "recovery_circle", 60)
+    a_plain, s_plain = closed_loop(plain, "recovery_circle", 60)
+    np.testing.assert_allclose(a_gen, a_plain, rtol=0, atol=1e-9)
+    assert s_gen == s_plain
+    assert all(s[0] and s[1] is None for s in s_gen[1:])  # every warm-started step solved, no retry
+
+
+@needs_cc
 def test_generated_status_is_the_kkt_check_and_can_fail(shared_cache, monkeypatch):
     """One SQP iteration from a poor guess, judged at a tight tolerance, is not a solution: the
     generated check says so, with the residuals of the Python KKT test."""

@@ -227,7 +227,7 @@ def test_improved_footprint_nlp_layout():
 
     assert "improved_footprint" in EXTRA_VARIANTS and "improved_footprint" in NMPC_VARIANTS
     env = CorridorTrackingEnv("recovery_line", n_samples=10)
-    s = settings_from_env(env, "improved_footprint")
+    s = settings_from_env(env, "improved_footprint", shooting="single")  # the layout without states
     prob = NLPProblem(s)
     N = s.horizon
     assert prob.n_w == 2 * N + 2 * N and prob.n_g == 4 * N
@@ -245,3 +245,45 @@ def test_improved_footprint_nlp_layout():
     S_body0 = w[3 * N]
     # nested smooth maximum of the 2 + BODY_EDGE_POINTS left points: max <= row <= max + (n - 1) eps
     assert 0.58 <= g[2] + S_body0 <= 0.58 + (1 + BODY_EDGE_POINTS) * FOOTPRINT_SMOOTHING
+
+
+def test_ipopt_multipliers_are_made_complementary_before_they_warm_start_qrqp():
+    """qrqp (the QP solver of multiple shooting) takes the multipliers it is warm-started with as
+    its initial working set. IPOPT's interior multipliers of inactive bounds and rows are cleared
+    first (NLPProblem.complementary_multipliers); without that, the body variant's SQP fails on
+    the steps after its IPOPT cold start and each needs an IPOPT retry."""
+    import gymnasium as gym
+    from test_nmpc_compiled import params_vector
+
+    from controllers.nmpc import NMPCPolicy
+
+    env = gym.make("CorridorTracking-v0", scenario="nominal_line", n_samples=8)
+
+    def sources(clear: bool) -> list:
+        pol = NMPCPolicy.from_env(env, variant="improved_footprint", compiled=False)
+        assert pol.settings.shooting == "multiple" and pol._clear_inactive
+        pol._clear_inactive = clear
+        obs, _ = env.reset(seed=0)
+        out = []
+        for _ in range(4):
+            a, _ = pol.predict(obs)
+            out.append(pol.last_info["fallback_source"])
+            obs = env.step(a)[0]
+        return out
+
+    assert sources(True)[1:] == [None, None, None]
+    assert "ipopt" in sources(False)[1:]
+    # the rule itself: a multiplier survives only on an active bound or row (equalities always)
+    pol = NMPCPolicy.from_env(env, variant="improved_footprint", compiled=False)
+    prob = pol.problem
+    env.reset(seed=0)
+    P = params_vector(prob, env.unwrapped)
+    w = prob.initial_guess(P)
+    w[0] = prob.ubw[0]
+    w[1] = 0.5 * (prob.lbw[1] + prob.ubw[1])
+    lam_w, lam_g = prob.complementary_multipliers(w, P, np.ones(prob.n_w), np.ones(prob.n_g))
+    assert lam_w[0] == 1.0 and lam_w[1] == 0.0
+    g = prob.constraints(w, P).full().ravel()
+    inactive = (g < prob.ubg - 1e-3) & (g > prob.lbg + 1e-3)
+    assert inactive.any() and not lam_g[inactive].any()
+    assert (lam_g[prob.lbg == prob.ubg] == 1.0).all()  # the model rows

@@ -174,13 +174,24 @@ def test_compile_switch_from_the_environment(monkeypatch):
 
 def test_a_solver_too_large_to_compile_quickly_runs_uncompiled(tmp_path, monkeypatch, caplog):
     """The body-row variant's single-shooting solver at N = 20 would take minutes and more than
-    1 GB to compile: it is not compiled (and nothing is written to the cache)."""
+    1 GB to compile: it is not compiled (and nothing is written to the cache). With multiple
+    shooting, its default, each body row depends on its own state only and the same variant is
+    within the limit."""
+    import casadi as ca
+
     from controllers.nlp import JIT_MAX_INSTRUCTIONS
 
     monkeypatch.setenv(CACHE_ENV, str(tmp_path))
     env, base = setup()
     with caplog.at_level(logging.INFO, logger="controllers.nlp"):
-        prob = NLPProblem(settings_from_env(env, "improved_footprint", compiled=True))
+        prob = NLPProblem(settings_from_env(env, "improved_footprint", compiled=True, shooting="single"))
     assert not prob.compiled and prob.cache_file is None
     assert f"> {JIT_MAX_INSTRUCTIONS}" in caplog.text
     assert not cache_entries(tmp_path)
+    sizes = {}
+    for shooting in ("single", "multiple"):
+        p = NLPProblem(settings_from_env(env, "improved_footprint", compiled=False, shooting=shooting))
+        w = ca.vertcat(*p._parts)
+        sizes[shooting] = p.code_size(p._cost_full(w, p._Pfull), p._g, w)
+    assert sizes["multiple"] <= JIT_MAX_INSTRUCTIONS < sizes["single"]
+    assert settings_from_env(env, "improved_footprint").shooting == "multiple"

@@ -83,6 +83,8 @@ def test_bad_records_are_rejected_with_the_parameter_named():
         Variant("x", CentreRows.NONE, fallbacks=(Fallback.FALLBACK_VARIANT,))
     with pytest.raises(ValueError, match="lambda_lin"):
         BodyRows(own_slack=True)
+    with pytest.raises(ValueError, match="shooting"):
+        Variant("x", CentreRows.NONE, shooting="direct")
     with pytest.raises(ValueError, match="variant"):
         get_variant("fancy")
     assert get_variant("hard") is VARIANTS["hard"]
@@ -95,9 +97,15 @@ def test_records_drive_the_nlp_layout():
     sizes = {name: NLPProblem(settings_from_env(env, name, compiled=False)) for name in VARIANTS}
     assert sizes["standard"].n_g == 0 and sizes["standard"].n_w == 2 * N
     assert sizes["hard"].n_g == N - 2 and sizes["hard"].n_w == 2 * N
-    for name in ("soft_fixed", "soft_no_adaptive", "improved", "footprint"):
+    for name in ("soft_fixed", "soft_no_adaptive", "improved"):
         assert (sizes[name].n_w, sizes[name].n_g) == (3 * N, 2 * N), name
-    assert (sizes["improved_footprint"].n_w, sizes["improved_footprint"].n_g) == (4 * N, 4 * N)
+    # the body-row variants default to multiple shooting: 5 N states and 5 N model rows more
+    assert VARIANTS["footprint"].shooting == VARIANTS["improved_footprint"].shooting == "multiple"
+    assert (sizes["footprint"].n_w, sizes["footprint"].n_g) == (3 * N + 5 * N, 2 * N + 5 * N)
+    assert (sizes["improved_footprint"].n_w, sizes["improved_footprint"].n_g) == (9 * N, 9 * N)
+    single = NLPProblem(settings_from_env(env, "improved_footprint", compiled=False, shooting="single"))
+    assert (single.n_w, single.n_g) == (4 * N, 4 * N)
+    assert all(VARIANTS[name].shooting == "single" for name in PAPER_VARIANTS)
 
 
 def test_a_variant_defined_in_a_test_builds_and_runs_uncompiled():
