@@ -38,6 +38,22 @@ README_START = "<!-- rl-results:start -->"
 README_END = "<!-- rl-results:end -->"
 
 
+def run_directory(done: Path) -> Path:
+    """The zoo run directory of a campaign run's ``done.json``: its ``run_dir`` (relative to the
+    run's directory, or absolute), else the run's own ``logs/ALGO/ENV_*`` (a campaign directory
+    that was moved or copied)."""
+    rec = json.loads(done.read_text())
+    path = Path(rec["run_dir"])
+    if not path.is_absolute():
+        path = done.parent / path
+    if path.is_dir():
+        return path
+    found = sorted((done.parent / "logs" / rec["algo"]).glob("*_*"))
+    if not found:
+        raise ValueError(f"campaign run {done.parent}: no run directory ({rec['run_dir']} is missing)")
+    return found[0]
+
+
 def export_campaign(campaign: str | Path, models_root: str | Path) -> dict[str, list[dict[str, Any]]]:
     """Export every finished run of ``campaign`` (``ALGO_sK/done.json``) into
     ``models_root/ALGO/seed_K``; returns the runs' training summaries per algorithm."""
@@ -54,9 +70,10 @@ def export_campaign(campaign: str | Path, models_root: str | Path) -> dict[str, 
         rec = json.loads(done.read_text())
         algo, seed = rec["algo"], int(rec["seed"])
         target = Path(models_root) / algo / f"seed_{seed}"
-        plot_curves(rec["run_dir"], title=f"{algo} seed {seed}")
-        export_run(rec["run_dir"], target, which="best")
-        curve = read_curve(Path(rec["run_dir"]) / "curve.csv")
+        run_dir = run_directory(done)
+        plot_curves(run_dir, title=f"{algo} seed {seed}")
+        export_run(run_dir, target, which="best")
+        curve = read_curve(run_dir / "curve.csv")
         training = json.loads((target / "training.json").read_text())
         out.setdefault(algo, []).append({
             "seed": seed, "timesteps": int(curve["timesteps"][-1]), "wall_min": rec.get("wall_min"),

@@ -465,6 +465,8 @@ def campaign(out: str | Path, jobs: int = 2, seeds: dict[str, tuple[int, ...]] |
     """Run the training campaign: one zoo run per (algo, seed) in ``out/ALGO_sK``, ``jobs`` at a time.
 
     Resumable: a run with ``done.json`` is skipped; an unfinished one is started again from scratch.
+    ``done.json`` names the zoo run directory relative to the run's own, so a campaign directory
+    can be moved or copied.
     Each run's command and output go to ``out/ALGO_sK/command.txt`` and ``train.log``."""
     import json
     import os
@@ -494,7 +496,8 @@ def campaign(out: str | Path, jobs: int = 2, seeds: dict[str, tuple[int, ...]] |
                                 env={**os.environ, "OMP_NUM_THREADS": "1"}).returncode
         if rc == 0:
             run_dir = next((d / "logs" / algo).glob("CorridorTrackingRandom-v0_*"))
-            (d / "done.json").write_text(json.dumps({"algo": algo, "seed": seed, "run_dir": str(run_dir),
+            (d / "done.json").write_text(json.dumps({"algo": algo, "seed": seed,
+                                                     "run_dir": str(run_dir.relative_to(d)),
                                                      "wall_min": round((time.time() - t0) / 60, 2)}) + "\n")
         logger.info("%s seed %d finished with exit code %d", algo, seed, rc)
         return d

@@ -1,5 +1,7 @@
 """The RL report: aggregation over seeds, targets, markdown and the README block, on synthetic scores."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -71,3 +73,21 @@ def test_evaluate_all_scores_the_baselines_by_name_through_the_harness(tmp_path)
     for by_case in scores["aisles"].values():
         assert set(by_case) == {"s_curve", "aisle_turn", "lane_change"}
         assert all(set(m) == set(rl_report.SCORE_KEYS) for m in by_case.values())
+
+
+def test_a_campaign_run_directory_is_found_after_the_campaign_moved(tmp_path):
+    from corridor_nmpc.rl_report import run_directory
+
+    run = tmp_path / "ppo_s3"
+    zoo = run / "logs" / "ppo" / "CorridorTrackingRandom-v0_1"
+    zoo.mkdir(parents=True)
+    done = run / "done.json"
+    done.write_text(json.dumps({"algo": "ppo", "seed": 3, "run_dir": "logs/ppo/CorridorTrackingRandom-v0_1"}))
+    assert run_directory(done) == zoo                        # relative to the run (new campaigns)
+    done.write_text(json.dumps({"algo": "ppo", "seed": 3, "run_dir": str(zoo)}))
+    assert run_directory(done) == zoo                        # absolute
+    done.write_text(json.dumps({"algo": "ppo", "seed": 3, "run_dir": "/elsewhere/logs/ppo/x_1"}))
+    assert run_directory(done) == zoo                        # moved: the run's own logs
+    zoo.rmdir()
+    with pytest.raises(ValueError, match="ppo_s3"):
+        run_directory(done)
