@@ -99,7 +99,10 @@ JIT_FLAGS = ("-O1",)
 #: multiple shooting (its default; about 20 s) but 1.1e5 with single shooting, ``footprint``
 #: 4.7e4 single, 9.0e3 multiple. In single shooting every body row depends on every earlier
 #: input through the smooth maxima over the body points: 16 MB of generated C for
-#: ``improved_footprint`` (minutes and 2.6 GB even at -O0), so those run uncompiled.
+#: ``improved_footprint`` (minutes and 2.6 GB even at -O0), so those run uncompiled. The sizes
+#: grow with N (about N^2 in single shooting), so the decision depends on the horizon: at N = 20
+#: every variant but the single-shooting body variants is compiled; ``hard`` from N = 43 and the
+#: soft variants from N = 41 are not.
 JIT_MAX_INSTRUCTIONS = 30000
 #: Bump when the cached files' layout changes.
 _CACHE_FORMAT = 5
@@ -859,7 +862,7 @@ class NLPProblem:
         flags = codegen.CODEGEN_FLAGS if s.solver.generate == "solver" else JIT_FLAGS
         for part in (str(_CACHE_FORMAT), ca.__version__, platform.machine(), platform.system(),
                      s.solver.c_compiler, " ".join(flags), repr(solver), s.shooting,
-                     repr(sorted(s.solver.casadi_options(s.shooting).items())), hessian,
+                     repr(sorted(solver.casadi_options(s.shooting).items())), hessian,
                      graph.serialize(), bounds.serialize(), self.lateral.serialize()):
             h.update(part.encode())
             h.update(b"\0")
@@ -988,8 +991,8 @@ class NLPProblem:
         every such constraint in its working set, a degenerate set it then leaves one
         constraint per iteration (measured: ``improved_footprint`` with multiple shooting
         stopped at qrqp's iteration limit on every step after an IPOPT cold start). A bound or
-        row counts as active within :data:`BOUND_TOL` (relative to ``max(1, |bound|)``);
-        equality rows always are."""
+        row counts as active within :data:`BOUND_TOL` (relative to ``max(1, |bound|)``) or when
+        it is violated; equality rows always are."""
         def active(value: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
             def near(b: np.ndarray) -> np.ndarray:
                 return np.isfinite(b) & (np.abs(value - b) <= BOUND_TOL * np.maximum(1.0, np.abs(b)))

@@ -14,10 +14,11 @@ translation invariant and 2*pi periodic in theta, so this is the problem of the 
 
 Solvers (``controllers.solvers``): the default is CasADi ``sqpmethod`` (exact Hessian,
 convexified on the torques at their bounds, see ``NLPProblem._convexified_hessian``) with the
-bundled dense active-set QP solver ``daqp`` on the single-shooting NLP; ``compiled``: the whole
-solver call generated as C with its KKT check, compiled and cached on disk and called through
-ctypes (``controllers.codegen``; its status is the KKT check, as generated code reports none;
-uncompiled without a C compiler, or for the body-row variants); ``solver="rti"`` is the
+bundled dense active-set QP solver ``daqp`` on the single-shooting NLP (the body-row variants:
+``qrqp`` on multiple shooting, their records' default); ``compiled``: the whole solver call
+generated as C with its KKT check, compiled and cached on disk and called through ctypes
+(``controllers.codegen``; its status is the KKT check, as generated code reports none;
+uncompiled without a C compiler); ``solver="rti"`` is the
 real-time iteration (one full SQP step per sample from the shifted previous solution);
 ``solver="ipopt"`` is the paper's IPOPT (MUMPS, 500 iterations, tol 1e-6) on the same NLP.
 ``corridor-nmpc bench solvers`` measures them side by side (closed loops, campaigns).

@@ -40,8 +40,9 @@ class NMPCSettings:
             so that evaluations do not depend on the machine's load.
         shooting: ``"single"`` (inputs and slacks are the decision variables, states
             eliminated; small dense QPs for sqpmethod/daqp) or ``"multiple"`` (predicted states
-            too, the model as equality constraints; sparse QPs, suits qrqp). Both solve the same
-            problem; the default is the variant record's (:attr:`~controllers.variants.Variant.shooting`).
+            too, the model as equality constraints; sparse QPs, suits qrqp). Both are NLPs of the
+            same optimal-control problem; None (the default): the variant record's
+            (:attr:`~controllers.variants.Variant.shooting`).
         corridor_heading: ``"chord"`` [2.6] (heading of reference samples i -> i+1) or
             ``"tangent"`` (the reference heading theta_ref,i) for the corridor's e_lat,i.
         fallback_penalty: penalty of the variant's fallback problem
@@ -56,13 +57,15 @@ class NMPCSettings:
     penalty: SlackPenalty | None
     horizon: int = 20
     solver: SolverOptions = field(default_factory=SolverOptions)
-    shooting: str = "single"
+    shooting: str | None = None
     corridor_heading: str = "chord"
     fallback_penalty: SlackPenalty | None = None
     parameter_set: str = "simulation"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "variant", get_variant(self.variant))
+        if self.shooting is None:
+            object.__setattr__(self, "shooting", self.variant.shooting)
         if (self.penalty is None) == self.variant.has_slack:
             raise ValueError(f"penalty must be given exactly for a variant with slacks; "
                              f"variant {self.variant.name!r} got penalty={self.penalty!r}")

@@ -111,10 +111,11 @@ class Variant:
             failed (``Fallback.FALLBACK_VARIANT`` in the chain), or None.
         fallbacks: the fallback chain, in order (:class:`Fallback`).
         shooting: the default transcription (``"single"`` or ``"multiple"``,
-            ``NMPCSettings.shooting``; the ``shooting`` override replaces it). Both solve the
-            same NLP; the body-row variants use multiple shooting, where each body row depends
-            on its own predicted state only (in single shooting on every earlier input, which
-            makes their derivatives too large to compile, ``controllers.nlp``).
+            ``NMPCSettings.shooting``; the ``shooting`` override replaces it). Both are NLPs of
+            the same optimal-control problem; the body-row variants use multiple shooting, where
+            each body row depends on its own predicted state only (in single shooting on every
+            earlier input, which makes their derivatives too large to compile,
+            ``controllers.nlp``).
         doc: one line for listings.
     """
 

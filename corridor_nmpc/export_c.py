@@ -350,6 +350,10 @@ def export(variant: str, out: str | Path, solver: str = "sqp", scenario: str = "
     if horizon is not None:
         kw["horizon"] = horizon
     policy = NMPCPolicy.from_env(env, variant=variant, solver=solver, **kw)
+    if policy.settings.shooting != "single":
+        raise ValueError(f"variant: export-c writes single-shooting solvers with DAQP; {variant!r} uses "
+                         f"{policy.settings.shooting} shooting (the body-row variants), whose C "
+                         "solver (qrqp, predicted states in the decision vector) is not exported")
     prob = policy.problem
     calls = _record_episode(policy, env, steps, seed)
     if not calls:
@@ -398,7 +402,16 @@ def add_export_command(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser | None = None) -> int:
-    """``export-c``: usage errors for an output path under a file; writes the directory."""
+    """``export-c``: usage errors for an output path under a file or a variant that is not
+    exported (multiple shooting); writes the directory."""
+    from controllers.variants import VARIANTS
+
+    if VARIANTS[args.variant].shooting != "single":
+        message = (f"--variant: {args.variant} uses multiple shooting (qrqp); export-c writes "
+                   "single-shooting solvers with DAQP")
+        if parser is not None:
+            parser.error(message)
+        raise ValueError(message)
     out = Path(args.out)
     for parent in (out, *out.parents):
         if parent.exists() and not parent.is_dir():

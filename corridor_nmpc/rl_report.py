@@ -39,18 +39,20 @@ README_END = "<!-- rl-results:end -->"
 
 
 def run_directory(done: Path) -> Path:
-    """The zoo run directory of a campaign run's ``done.json``: its ``run_dir`` (relative to the
-    run's directory, or absolute), else the run's own ``logs/ALGO/ENV_*`` (a campaign directory
-    that was moved or copied)."""
+    """The zoo run directory of a campaign run's ``done.json``, always inside the run's own
+    directory (so that a moved or copied campaign reads its own files): ``run_dir`` relative to
+    the run, else the directory of that name under the run's ``logs/ALGO/``, else the one zoo
+    run directory there. ValueError when there is none or more than one."""
     rec = json.loads(done.read_text())
-    path = Path(rec["run_dir"])
-    if not path.is_absolute():
-        path = done.parent / path
-    if path.is_dir():
-        return path
-    found = sorted((done.parent / "logs" / rec["algo"]).glob("*_*"))
-    if not found:
-        raise ValueError(f"campaign run {done.parent}: no run directory ({rec['run_dir']} is missing)")
+    recorded = Path(rec["run_dir"])
+    logs = done.parent / "logs" / rec["algo"]
+    for path in ((done.parent / recorded,) if not recorded.is_absolute() else ()) + (logs / recorded.name,):
+        if path.is_dir():
+            return path
+    found = [p for p in sorted(logs.glob("*_*")) if p.is_dir()]
+    if len(found) != 1:
+        raise ValueError(f"campaign run {done.parent}: {len(found)} zoo run directories under {logs} "
+                         f"({rec['run_dir']} not found)")
     return found[0]
 
 

@@ -43,7 +43,15 @@ def test_scenarios_of_the_per_configuration_part(tmp_path, monkeypatch):
     row = result["paper"]["standard"]["sqp"]
     assert list(row) == ["nominal_circle"] and row["nominal_circle"]["steps"] == 4
     assert "| standard | sqp | nominal_circle |" in (out / "bench_solvers.md").read_text()
-    for bad in (["--scenarios", "warehouse"], ["--n-samples", "2"]):
+    assert main(["--variants", "standard", "--configs", "sqp", "sqp_single", "--reference", "sqp_single",
+                 "--scenarios", "nominal_line", "--n-samples", "0", "--campaign-steps", "0",
+                 "--no-progress", "--out", str(out)]) == 0
+    result = json.loads((out / "bench_solvers.json").read_text())
+    rows = result["paper"]["standard"]
+    assert rows["sqp"]["nominal_line"]["steps"] == 630                # the scenario's own length
+    assert rows["sqp"]["nominal_line"]["max_abs_de_lat_vs_reference_m"] == 0.0  # the same path
+    assert "de_lat vs sqp_single" in (out / "bench_solvers.md").read_text()
+    for bad in (["--scenarios", "warehouse"], ["--n-samples", "2"], ["--reference", "rti"]):
         with pytest.raises(SystemExit) as exc:
             main(["--variants", "standard", "--configs", "sqp", *bad, "--out", str(out)])
         assert exc.value.code == 2

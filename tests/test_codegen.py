@@ -153,6 +153,9 @@ def test_export_c_usage_errors(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["export-c", "--variant", "no_such_variant", "--out", str(tmp_path / "x")])
     assert exc.value.code == 2
+    with pytest.raises(SystemExit) as exc:  # multiple shooting (qrqp) is not exported
+        main(["export-c", "--variant", "improved_footprint", "--out", str(tmp_path / "x")])
+    assert exc.value.code == 2 and "multiple shooting" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
 
 

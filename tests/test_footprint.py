@@ -287,3 +287,15 @@ def test_ipopt_multipliers_are_made_complementary_before_they_warm_start_qrqp():
     inactive = (g < prob.ubg - 1e-3) & (g > prob.lbg + 1e-3)
     assert inactive.any() and not lam_g[inactive].any()
     assert (lam_g[prob.lbg == prob.ubg] == 1.0).all()  # the model rows
+    # a corridor row on its bound keeps its multiplier: raise the slack of step 3 until the
+    # centre row e_lat,3 - S_3 <= d_safe is active (its slack is the variable after the inputs)
+    N = prob.N
+    n_dyn = 5 * N
+    row = n_dyn + 3 * (prob.n_g - n_dyn) // N          # first row of step 3
+    assert prob.ubg[row] == pytest.approx(env.unwrapped.params.d_safe)
+    w2 = w.copy()
+    w2[2 * N + 3] += g[row] - prob.ubg[row]            # S_3 moved so that the row is on its bound
+    g2 = prob.constraints(w2, P).full().ravel()
+    assert g2[row] == pytest.approx(prob.ubg[row], abs=1e-12)
+    _, lam_g2 = prob.complementary_multipliers(w2, P, np.ones(prob.n_w), np.ones(prob.n_g))
+    assert lam_g2[row] == 1.0

@@ -84,10 +84,12 @@ def test_a_campaign_run_directory_is_found_after_the_campaign_moved(tmp_path):
     done = run / "done.json"
     done.write_text(json.dumps({"algo": "ppo", "seed": 3, "run_dir": "logs/ppo/CorridorTrackingRandom-v0_1"}))
     assert run_directory(done) == zoo                        # relative to the run (new campaigns)
-    done.write_text(json.dumps({"algo": "ppo", "seed": 3, "run_dir": str(zoo)}))
-    assert run_directory(done) == zoo                        # absolute
+    other = tmp_path / "original" / "ppo_s3" / "logs" / "ppo" / "CorridorTrackingRandom-v0_1"
+    other.mkdir(parents=True)
+    done.write_text(json.dumps({"algo": "ppo", "seed": 3, "run_dir": str(other)}))
+    assert run_directory(done) == zoo                        # a copy reads its own files
     done.write_text(json.dumps({"algo": "ppo", "seed": 3, "run_dir": "/elsewhere/logs/ppo/x_1"}))
-    assert run_directory(done) == zoo                        # moved: the run's own logs
-    zoo.rmdir()
-    with pytest.raises(ValueError, match="ppo_s3"):
+    assert run_directory(done) == zoo                        # the one run directory there
+    (zoo.parent / "CorridorTrackingRandom-v0_2").mkdir()
+    with pytest.raises(ValueError, match="2 zoo run directories"):
         run_directory(done)
