@@ -973,13 +973,18 @@ class NLPProblem:
             w[ACTION_DIM * N + N:ACTION_DIM * N + 2 * N] = np.maximum(r, 0.0)
         return w
 
+    @staticmethod
+    def _near(value: np.ndarray, bound: np.ndarray) -> np.ndarray:
+        """Where ``value`` is within :data:`BOUND_TOL` (relative to ``max(1, |bound|)``) of a
+        finite ``bound``."""
+        return np.isfinite(bound) & (np.abs(value - bound) <= BOUND_TOL * np.maximum(1.0, np.abs(bound)))
+
     def snap_to_bounds(self, w: np.ndarray) -> np.ndarray:
         """``w`` clipped to the variable bounds, values within :data:`BOUND_TOL` (relative to
         ``max(1, |bound|)``) of a bound moved onto it."""
         w = np.clip(w, self.lbw, self.ubw)
         for bound in (self.lbw, self.ubw):
-            near = np.isfinite(bound) & (np.abs(w - bound) <= BOUND_TOL * np.maximum(1.0, np.abs(bound)))
-            w = np.where(near, bound, w)
+            w = np.where(self._near(w, bound), bound, w)
         return w
 
     def complementary_multipliers(self, w: np.ndarray, P: np.ndarray, lam_w: np.ndarray,
@@ -994,9 +999,7 @@ class NLPProblem:
         row counts as active within :data:`BOUND_TOL` (relative to ``max(1, |bound|)``) or when
         it is violated; equality rows always are."""
         def active(value: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-            def near(b: np.ndarray) -> np.ndarray:
-                return np.isfinite(b) & (np.abs(value - b) <= BOUND_TOL * np.maximum(1.0, np.abs(b)))
-            return near(lo) | near(hi) | (value < lo) | (value > hi)
+            return self._near(value, lo) | self._near(value, hi) | (value < lo) | (value > hi)
         lam_w = np.where(active(w, self.lbw, self.ubw), lam_w, 0.0)
         if self.n_g:
             g = self.constraints(w, P).full().ravel()

@@ -156,7 +156,7 @@ def settings_from_env(env: Any, variant: str | Variant = "improved", solver: str
         penalty=penalty,
         horizon=horizon,
         solver=SolverOptions(name=solver, **solver_kw),
-        shooting=overrides.get("shooting", spec.shooting),
+        shooting=overrides.get("shooting"),  # None: the record's (NMPCSettings)
         corridor_heading=getattr(base, "heading_reference", "chord"),
         fallback_penalty=None if fallback is None else resolve_penalty(get_variant(fallback), pset),
         parameter_set=pset.name,

@@ -54,6 +54,7 @@ from controllers import NMPCPolicy
 from controllers.variants import VARIANTS
 from corridor_env.costs import NMPC_VARIANTS
 from corridor_env.env_ids import ENV_ID
+from corridor_env.scenarios import SCENARIOS as ALL_SCENARIOS
 from corridor_env.scenarios import get_scenario
 
 logger = logging.getLogger(__name__)
@@ -440,8 +441,6 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown configuration(s) {bad}; choose from {list(CONFIGS)}")
     if args.n_samples != 0 and args.n_samples < 3:
         parser.error("--n-samples must be 0 (each scenario's length) or >= 3")
-    from corridor_env.scenarios import SCENARIOS as ALL_SCENARIOS
-
     if args.reference is not None and args.reference not in args.configs:
         parser.error(f"--reference: {args.reference!r} is not among --configs {args.configs}")
     args.reference = args.reference or REFERENCE

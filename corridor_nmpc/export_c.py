@@ -333,6 +333,17 @@ def _record_episode(policy: Any, env: Any, steps: int, seed: int) -> list[np.nda
     return calls
 
 
+def not_exported(variant: str) -> str | None:
+    """Why ``variant`` is not exported (its record's multiple shooting: the C, the layout header
+    and the example loop are the single-shooting DAQP form), or None."""
+    from controllers.variants import get_variant
+
+    if get_variant(variant).shooting == "single":
+        return None
+    return (f"{variant} uses multiple shooting (qrqp, predicted states in the decision vector); "
+            "export-c writes single-shooting solvers with DAQP")
+
+
 def export(variant: str, out: str | Path, solver: str = "sqp", scenario: str = "recovery_line",
            horizon: int | None = None, steps: int = 200, seed: int = 0) -> Path:
     """Write the C solver of ``variant`` into ``out`` (module doc); returns ``out``."""
@@ -349,11 +360,10 @@ def export(variant: str, out: str | Path, solver: str = "sqp", scenario: str = "
     kw: dict[str, Any] = {"compiled": False}
     if horizon is not None:
         kw["horizon"] = horizon
+    message = not_exported(variant)
+    if message is not None:
+        raise ValueError(f"variant: {message}")
     policy = NMPCPolicy.from_env(env, variant=variant, solver=solver, **kw)
-    if policy.settings.shooting != "single":
-        raise ValueError(f"variant: export-c writes single-shooting solvers with DAQP; {variant!r} uses "
-                         f"{policy.settings.shooting} shooting (the body-row variants), whose C "
-                         "solver (qrqp, predicted states in the decision vector) is not exported")
     prob = policy.problem
     calls = _record_episode(policy, env, steps, seed)
     if not calls:
@@ -404,14 +414,11 @@ def add_export_command(sub: Any) -> None:
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser | None = None) -> int:
     """``export-c``: usage errors for an output path under a file or a variant that is not
     exported (multiple shooting); writes the directory."""
-    from controllers.variants import VARIANTS
-
-    if VARIANTS[args.variant].shooting != "single":
-        message = (f"--variant: {args.variant} uses multiple shooting (qrqp); export-c writes "
-                   "single-shooting solvers with DAQP")
+    message = not_exported(args.variant)
+    if message is not None:
         if parser is not None:
-            parser.error(message)
-        raise ValueError(message)
+            parser.error(f"--variant: {message}")
+        raise ValueError(f"variant: {message}")
     out = Path(args.out)
     for parent in (out, *out.parents):
         if parent.exists() and not parent.is_dir():
