@@ -7,7 +7,10 @@ body contact) and ``d`` the budget ``cost_limit``. As OmniSafe 0.5's ``PPOLag``:
 * a **cost critic** ``V_c`` of its own (an MLP like the value head, its own Adam optimiser), fitted to
   the discounted cost returns, and GAE cost advantages ``A_c`` (same gamma and lambda as the reward);
 * the **penalised advantage** ``(A_r - lambda A_c) / (1 + lambda)`` in PPO's clipped surrogate, with
-  ``A_r`` standardised and ``A_c`` centred over the rollout (OmniSafe's buffer does the same);
+  ``A_r`` standardised and ``A_c`` centred over the rollout (OmniSafe's buffer does the same;
+  ``cost_advantage="standardise"`` also divides ``A_c`` by its standard deviation, so that a cost
+  whose per-step values span hundreds, such as a termination charged its remaining samples, does not
+  swamp the reward's unit-scale advantage; ``lambda`` then weighs two unit-scale terms);
 * the **multiplier** ``lambda >= 0`` updated once per rollout, *before* the policy update, by its
   own Adam optimiser on the loss ``-lambda (J_c - d)`` (``J_c`` the mean cost of the episodes that
   ended in the rollout), then clamped at 0 (and at ``lagrange_max``). Its step size
@@ -70,19 +73,24 @@ def _mlp(n_in: int, hidden: tuple[int, ...]) -> th.nn.Module:
     return th.nn.Sequential(*layers)
 
 
+#: How the cost advantage enters the penalised advantage: centred only (OmniSafe) or standardised.
+COST_ADVANTAGES = ("centre", "standardise")
+
+
 class PPOLagrangian(PPO):
     """PPO with a cost critic and a Lagrange multiplier on the episode cost (module docstring).
 
     Arguments beyond PPO's: ``cost_limit`` (budget ``d``), ``lagrange_init``, ``lagrange_lr`` (the
     multiplier's Adam step), ``lagrange_max``, ``cost_key`` (key of the per-step cost in ``info``),
     ``cost_net_arch`` (hidden layers of the cost critic), ``lr_floor`` (the policy's learning-rate
-    schedule is floored at ``lr_floor`` times its initial value).
+    schedule is floored at ``lr_floor`` times its initial value), ``cost_advantage`` (``"centre"``,
+    OmniSafe's default, or ``"standardise"``).
     """
 
     def __init__(self, policy: Any, env: Any, *, cost_limit: float = 25.0, lagrange_init: float = 0.001,
                  lagrange_lr: float = 0.035, lagrange_max: float = 100.0, cost_key: str = "contact_cost",
                  cost_net_arch: tuple[int, ...] | list[int] = (64, 64), lr_floor: float = 0.1,
-                 _init_setup_model: bool = True, **kwargs: Any) -> None:
+                 cost_advantage: str = "centre", _init_setup_model: bool = True, **kwargs: Any) -> None:
         for name, value in (("cost_limit", cost_limit), ("lagrange_init", lagrange_init),
                             ("lagrange_lr", lagrange_lr), ("lagrange_max", lagrange_max),
                             ("lr_floor", lr_floor)):
@@ -93,6 +101,8 @@ class PPOLagrangian(PPO):
             raise ValueError(f"lr_floor must be in [0, 1], got {lr_floor!r}")
         if not isinstance(cost_key, str) or not cost_key:
             raise ValueError(f"cost_key must be a non-empty str, got {cost_key!r}")
+        if cost_advantage not in COST_ADVANTAGES:
+            raise ValueError(f"cost_advantage must be one of {COST_ADVANTAGES}, got {cost_advantage!r}")
         arch = tuple(int(h) for h in cost_net_arch)
         if not arch or any(h < 1 for h in arch):
             raise ValueError(f"cost_net_arch must be positive layer sizes, got {cost_net_arch!r}")
@@ -103,6 +113,7 @@ class PPOLagrangian(PPO):
         self.cost_key = cost_key
         self.cost_net_arch = arch
         self.lr_floor = float(lr_floor)
+        self.cost_advantage = cost_advantage
         self.episode_costs: list[float] = []
         self.lagrange_history: list[tuple[int, float, float]] = []
         self._step_costs: list[np.ndarray] = []
@@ -225,6 +236,8 @@ class PPOLagrangian(PPO):
         a_r = buf.advantages
         a_r = (a_r - a_r.mean()) / (a_r.std() + 1e-8)
         a_c = adv - adv.mean()
+        if getattr(self, "cost_advantage", "centre") == "standardise":   # models saved before it: centre
+            a_c = a_c / (a_c.std() + 1e-8)
         buf.advantages = ((a_r - self.lagrange * a_c) / (1.0 + self.lagrange)).astype(np.float32)
 
     # ------------------------------------------------------------------ training

@@ -234,6 +234,19 @@ class RandomTrackingEnv(gym.Env):
                 "curve_speed": list(self.curve_speed), "curve_kappa": self.curve_kappa,
                 "p_plant": self.p_plant, "plant_ranges": dict(self.plant_ranges), **self.env_kwargs}
 
+    def validation_case(self, index: int, **env_overrides: Any) -> tuple[CorridorTrackingEnv, int]:
+        """The ``index``-th validation draw as a standalone env and its reset seed: the path, plant
+        and start of ``reset(options={"validation_index": index})``, with ``env_overrides`` (for
+        example ``obs_frame="global"`` for the model-based controllers) replacing this env's keywords."""
+        if not is_integer(index) or index < 0 or self.validation_episodes == 0:
+            raise ValueError("index must be a non-negative integer and needs validation_episodes > 0, "
+                             f"got {index!r}")
+        rng = np.random.default_rng([self.validation_seed, int(index) % self.validation_episodes])
+        config = self._draw_config(rng)
+        env = CorridorTrackingEnv(**config, initial_error_range=self.initial_error_range,
+                                  **{**self.env_kwargs, **env_overrides})
+        return env, int(rng.integers(2**31 - 1))
+
     def eval_env_kwargs(self) -> dict[str, Any]:
         """Keywords for ``CorridorTracking-v0`` with this env's observation layout and robot
         (the training-only ``n_samples`` left out: evaluation uses the scenario's length)."""

@@ -77,6 +77,18 @@ def test_penalised_advantage_combines_standardised_reward_and_centred_cost_advan
     np.testing.assert_allclose(combined, (a_r - 3.0 * (a_c - a_c.mean())) / 4.0, rtol=1e-4, atol=1e-5)
 
 
+def test_standardised_cost_advantage_has_unit_scale():
+    venv = VecNormalize(DummyVecEnv([lambda: CostEnv(10, None)] * 2), norm_reward=False)
+    model = _Snapshot("MlpPolicy", venv, n_steps=20, batch_size=20, n_epochs=1, device="cpu", seed=0,
+                      lagrange_init=3.0, lagrange_lr=0.0, cost_advantage="standardise")
+    model.learn(40)
+    combined, a_r, a_c = model.snap
+    assert a_c.std() > 0
+    a_r = (a_r - a_r.mean()) / (a_r.std() + 1e-8)
+    a_c = (a_c - a_c.mean()) / (a_c.std() + 1e-8)
+    np.testing.assert_allclose(combined, (a_r - 3.0 * a_c) / 4.0, rtol=1e-4, atol=1e-5)
+
+
 def test_cost_critic_learns_the_discounted_cost_return():
     model = _model(True, cost_limit=100.0, gamma=0.5, gae_lambda=1.0, learning_rate=3e-3)
     model.learn(2000)
@@ -108,6 +120,7 @@ def test_multiplier_and_cost_critic_are_saved_and_bad_settings_rejected(tmp_path
     for p, q in zip(model.cost_critic.parameters(), again.cost_critic.parameters(), strict=True):
         assert th.equal(p, q)
     for bad in ({"cost_limit": -1.0}, {"lagrange_lr": float("nan")}, {"lagrange_init": True},
-                {"lr_floor": 2.0}, {"cost_key": ""}, {"cost_net_arch": ()}):
+                {"lr_floor": 2.0}, {"cost_key": ""}, {"cost_net_arch": ()},
+                {"cost_advantage": "scale"}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             _model(True, **bad)

@@ -133,6 +133,23 @@ def test_validation_draws_are_fixed_and_not_the_training_draws():
         RandomTrackingEnv(validation_episodes=-1)
 
 
+def test_validation_case_is_the_reset_draw_as_a_standalone_env():
+    val = RandomTrackingEnv(horizon=3, n_samples=5, validation_episodes=4)
+    for i in (0, 3):
+        obs, info = val.reset(options={"validation_index": i})
+        env, seed = val.validation_case(i)
+        obs2, info2 = env.reset(seed=seed)
+        np.testing.assert_array_equal(obs, obs2)
+        assert info2["e_lat"] == info["e_lat"] and env.plant_values == val.inner.plant_values
+        assert env.obs_frame == val.inner.obs_frame
+    glob, _ = val.validation_case(1, obs_frame="global")
+    assert glob.obs_frame == "global"
+    with pytest.raises(ValueError, match="index"):
+        val.validation_case(-1)
+    with pytest.raises(ValueError, match="validation_episodes"):
+        RandomTrackingEnv(horizon=3, n_samples=5).validation_case(0)
+
+
 def test_log_cost_reward_wrapper_matches_the_env_option():
     env = LogCostReward(gym.make("CorridorTracking-v0", scenario="recovery_line", n_samples=10))
     env.reset(seed=0)
@@ -396,7 +413,7 @@ def test_zoo_hyperparams_outside_the_zoo(tmp_path):
     lag, _, _ = training.zoo_hyperparams("ppo_lagrangian", HYPERPARAMS / "ppo_lagrangian.yml")
     assert {k: v for k, v in lag.items() if k not in ("cost_limit", "lagrange_lr", "lagrange_init",
                                                        "lagrange_max", "learning_rate", "cost_key",
-                                                       "lr_floor")} == \
+                                                       "lr_floor", "cost_advantage")} == \
         {k: v for k, v in kw.items() if k != "learning_rate"}  # PPO's entry plus the Lagrangian
     (tmp_path / "bad.yml").write_text("other-env: {}\n")
     with pytest.raises(ValueError, match="bad.yml"):
