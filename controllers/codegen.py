@@ -11,6 +11,12 @@ The generated code returns no solver status (neither the iteration limit nor a f
 reported), so the functions generated here carry their own KKT check as extra outputs
 (``controllers.nlp.NLPProblem.checked_step``); the policy decides success from it.
 
+DAQP is hot-started (:func:`hot_start_daqp`, on by default): CasADi's generated call starts every
+QP from an empty working set, though the SQP hands it a dual guess (at a step's first iteration the
+shifted multipliers of the previous step); the patched call marks the bounds and rows that guess has
+active as DAQP's initial working set, and solves from the empty one again when that set is
+overdetermined or the solve does not end optimal.
+
 The library is loaded with ``ctypes`` only (never also through ``casadi.external`` in the same
 process). Calls on one library are not thread-safe: its working memory is static.
 """
@@ -29,7 +35,7 @@ import casadi as ca
 import numpy as np
 
 __all__ = ["CODEGEN_FLAGS", "LIB_SUFFIX", "casadi_directory", "generate_source", "compile_command",
-           "compile_library", "GeneratedFunction", "supported"]
+           "compile_library", "GeneratedFunction", "hot_start_daqp", "supported"]
 
 logger = logging.getLogger(__name__)
 
@@ -50,11 +56,13 @@ def casadi_directory() -> Path:
     return Path(ca.__file__).resolve().parent
 
 
-def generate_source(function: ca.Function, directory: Path, name: str | None = None) -> Path:
+def generate_source(function: ca.Function, directory: Path, name: str | None = None,
+                    hot_start: bool = True) -> Path:
     """Write the C source (and header) of ``function`` into ``directory``; returns the ``.c``.
 
     The file is named ``name`` + ``.c`` (default ``<function name>_gen.c``); the function keeps
-    its own name as C symbol."""
+    its own name as C symbol. ``hot_start``: patch DAQP's calls (:func:`hot_start_daqp`) when the
+    source has them."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     stem = name or f"{function.name()}_gen"
@@ -62,7 +70,80 @@ def generate_source(function: ca.Function, directory: Path, name: str | None = N
                                          "casadi_int": "long long int"})
     cg.add(function)
     cg.generate(str(directory) + os.sep)
-    return directory / f"{stem}.c"
+    source = directory / f"{stem}.c"
+    if hot_start:
+        text = source.read_text()
+        if _DAQP_SOLVE in text:
+            try:
+                source.write_text(hot_start_daqp(text))
+            except ValueError as exc:
+                logger.warning("NMPC: DAQP keeps its cold start (%s)", exc)
+    return source
+
+
+# CasADi 3.8's generated DAQP call (casadi/core/runtime/casadi_daqp.hpp), the lines the hot start
+# replaces; each must occur exactly once.
+_DAQP_SOLVE = "int casadi_daqp_solve("
+_COLD_BOUNDS = "    d->daqp.sense[i] = d_qp->lbx[i]==d_qp->ubx[i] ? 5 : 0;\n"
+_COLD_ROWS = "    d->daqp.sense[p_qp->nx+i] = d_qp->lba[i]==d_qp->uba[i] ? 5 : 0;\n"
+_SETUP = "  flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));\n  if (flag<0) return 1;\n"
+_SOLVE = "  daqp_solve(&d->res,&d->work);\n"
+_HOT_HELPERS = """/* Hot start of DAQP (corridor-nmpc): the initial working set is read from the QP's dual
+   guess (lam < 0: the lower bound active, lam > 0: the upper one; a bound beyond +-1e20 is never
+   marked); DAQP's sense flags: 1 active, 2 at the lower bound, 4 immutable (an equality). */
+static int corridor_hot_sense(const casadi_real* lam, const casadi_real* lb, const casadi_real* ub,
+                              casadi_int i) {
+  if (!lam) return 0;
+  if (lam[i] < 0 && lb[i] > -1e20) return 3;
+  if (lam[i] > 0 && ub[i] < 1e20) return 1;
+  return 0;
+}
+/* The cold working set (CasADi's): the equalities only. */
+static void corridor_cold_sense(struct casadi_daqp_data* d) {
+  casadi_int i;
+  const struct casadi_qp_prob* p_qp = d->prob->qp;
+  struct casadi_qp_data* d_qp = d->qp;
+  for (i=0;i<p_qp->nx;++i) d->daqp.sense[i] = d_qp->lbx[i]==d_qp->ubx[i] ? 5 : 0;
+  for (i=0;i<p_qp->na;++i) d->daqp.sense[p_qp->nx+i] = d_qp->lba[i]==d_qp->uba[i] ? 5 : 0;
+}
+"""
+_HOT_SETUP = """  flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));
+  if (flag==EXIT_OVERDETERMINED_INITIAL) {  /* hot working set dependent: start cold */
+    free_daqp_ldp(&d->work);
+    corridor_cold_sense(d);
+    d->work.settings = (DAQPSettings*) (&p->settings);
+    flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));
+  }
+  if (flag<0) return 1;
+"""
+_HOT_SOLVE = """  daqp_solve(&d->res,&d->work);
+  if (d->res.exitflag!=EXIT_OPTIMAL) {  /* not optimal from the hot working set: solve cold */
+    d->work.settings = 0;
+    free_daqp_workspace(&d->work);
+    free_daqp_ldp(&d->work);
+    corridor_cold_sense(d);
+    d->work.settings = (DAQPSettings*) (&p->settings);
+    flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));
+    if (flag<0) return 1;
+    daqp_solve(&d->res,&d->work);
+  }
+"""
+
+
+def hot_start_daqp(source: str) -> str:
+    """``source`` (CasADi-generated C with its DAQP call) with DAQP hot-started from the QP's
+    dual guess (module doc); ValueError when the generated call is not the one this patch knows
+    (another CasADi version): the caller keeps the cold start."""
+    for part in (_DAQP_SOLVE, _COLD_BOUNDS, _COLD_ROWS, _SETUP, _SOLVE):
+        if source.count(part) != 1:
+            raise ValueError(f"the generated DAQP call differs from CasADi 3.8's at {part.strip()[:40]!r}")
+    source = source.replace(_COLD_BOUNDS, "    d->daqp.sense[i] = d_qp->lbx[i]==d_qp->ubx[i] ? 5 : "
+                                          "corridor_hot_sense(d_qp->lam_x0, d_qp->lbx, d_qp->ubx, i);\n")
+    source = source.replace(_COLD_ROWS, "    d->daqp.sense[p_qp->nx+i] = d_qp->lba[i]==d_qp->uba[i] ? 5 : "
+                                        "corridor_hot_sense(d_qp->lam_a0, d_qp->lba, d_qp->uba, i);\n")
+    source = source.replace(_SETUP, _HOT_SETUP).replace(_SOLVE, _HOT_SOLVE)
+    i = source.index(_DAQP_SOLVE)
+    return source[:i] + _HOT_HELPERS + source[i:]
 
 
 def compile_command(source: Path, library: Path, compiler: str = "gcc",

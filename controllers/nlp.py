@@ -834,7 +834,7 @@ class NLPProblem:
                        "CasADi version; about 10-30 s), cache %s", s.name, s.solver.name, path.parent)
         t0 = time.perf_counter()
         with build_directory(path.parent) as tmp:
-            src = codegen.generate_source(checked, tmp)
+            src = codegen.generate_source(checked, tmp, hot_start=s.solver.hot_start)
             tmp_lib = tmp / path.name
             codegen.compile_library(src, tmp_lib, s.solver.c_compiler)
             os.replace(tmp_lib, path)

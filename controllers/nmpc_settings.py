@@ -14,11 +14,12 @@ from corridor_env.params import RobotParams, is_integer
 
 #: Keyword overrides accepted by :func:`settings_from_env` / ``NMPCPolicy.from_env``.
 OVERRIDES = ("horizon", "Q", "R", "Q_T", "rho_base", "gamma", "lambda_lin", "shooting",
-             "max_iter", "tol", "qpsol", "convexify", "compiled", "jit", "compiler", "generate", "deadline_s",
-             "realtime")
+             "max_iter", "tol", "qpsol", "convexify", "compiled", "jit", "compiler", "generate", "hot_start",
+             "deadline_s", "realtime")
 #: Overrides that go to :class:`~controllers.solvers.SolverOptions` (``jit`` is an alias of
 #: ``compiled``).
-_SOLVER_FIELDS = ("max_iter", "tol", "qpsol", "convexify", "compiled", "compiler", "generate", "deadline_s")
+_SOLVER_FIELDS = ("max_iter", "tol", "qpsol", "convexify", "compiled", "compiler", "generate", "hot_start",
+                  "deadline_s")
 _PENALTY_FIELDS = ("rho_base", "gamma", "lambda_lin")
 #: Every variant's name (the records are :data:`controllers.variants.VARIANTS`).
 ALL_VARIANTS: tuple[str, ...] = tuple(VARIANTS)

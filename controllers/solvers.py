@@ -75,6 +75,10 @@ class SolverOptions:
             generated C (SQP or RTI iterations with DAQP, called through ctypes,
             ``controllers.codegen``); ``"functions"`` the NLP's functions only, inside CasADi's
             ``sqpmethod`` (the previous default, kept for comparison).
+        hot_start: the generated solvers start each DAQP solve from the working set of the
+            QP's dual guess (at a step's first iteration the shifted multipliers of the previous
+            step), and again from an empty one when that fails (``controllers.codegen``); False
+            gives CasADi's cold start. No effect on the uncompiled and ``"functions"`` paths.
         deadline_s: deployment deadline per step (wall s from the call of ``predict``); None or
             ``math.inf``: none (evaluation: iteration limits only).
     """
@@ -87,6 +91,7 @@ class SolverOptions:
     compiled: bool | None = None
     compiler: str | None = None
     generate: str = "solver"
+    hot_start: bool = True
     deadline_s: float | None = None
 
     def __post_init__(self) -> None:
@@ -100,7 +105,7 @@ class SolverOptions:
             raise ValueError(f"max_iter must be 1 for the real-time iteration, got {self.max_iter!r}")
         if not is_real(self.tol) or not math.isfinite(self.tol) or self.tol <= 0:
             raise ValueError(f"tol must be positive and finite, got {self.tol!r}")
-        for flag in ("convexify",):
+        for flag in ("convexify", "hot_start"):
             if not isinstance(getattr(self, flag), bool):
                 raise ValueError(f"{flag} must be True or False, got {getattr(self, flag)!r}")
         if self.compiled is None:

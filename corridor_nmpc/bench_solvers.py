@@ -71,12 +71,14 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # variants use single shooting anyway: for them the same as sqp)
     "sqp_single": {"solver": "sqp", "compiled": False, "shooting": "single"},
     "compiled": {"solver": "sqp", "compiled": True},
+    # the generated solver with CasADi's cold-started DAQP (the hot start's side-by-side reference)
+    "compiled_cold": {"solver": "sqp", "compiled": True, "hot_start": False},
     "functions": {"solver": "sqp", "compiled": True, "generate": "functions"},
     "rti": {"solver": "rti", "compiled": True},
     "ipopt": {"solver": "ipopt", "compiled": False},
 }
 #: The configurations run by default (``sqp_single`` only on request: for the paper's variants it
-#: is ``sqp``).
+#: is ``sqp``; ``compiled_cold`` only on request).
 DEFAULT_CONFIGS = ("sqp", "compiled", "functions", "rti", "ipopt")
 DEFAULT = "compiled"
 REFERENCE = "ipopt"

@@ -370,7 +370,7 @@ def export(variant: str, out: str | Path, solver: str = "sqp", scenario: str = "
         raise RuntimeError(f"the {variant} controller made no {solver} solve on {scenario}")
     out.mkdir(parents=True, exist_ok=True)
     checked = prob.checked_step(prob.step.function)
-    codegen.generate_source(checked, out)
+    codegen.generate_source(checked, out, hot_start=prob.settings.solver.hot_start)
     cdir = codegen.casadi_directory()
     shutil.copytree(cdir / "include" / "daqp", out / "include" / "daqp", dirs_exist_ok=True)
     (out / "lib").mkdir(exist_ok=True)

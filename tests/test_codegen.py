@@ -72,6 +72,54 @@ def test_generated_solver_gives_the_closed_loop_of_sqpmethod(shared_cache, monke
         o2 = env2.step(a2)[0]
 
 
+def test_hot_start_patch_replaces_the_daqp_call_once_and_refuses_unknown_code():
+    from controllers import codegen
+
+    call = ("int casadi_daqp_solve(struct casadi_daqp_data* d) {\n"
+            "    d->daqp.sense[i] = d_qp->lbx[i]==d_qp->ubx[i] ? 5 : 0;\n"
+            "    d->daqp.sense[p_qp->nx+i] = d_qp->lba[i]==d_qp->uba[i] ? 5 : 0;\n"
+            "  flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));\n  if (flag<0) return 1;\n"
+            "  daqp_solve(&d->res,&d->work);\n}\n")
+    hot = codegen.hot_start_daqp(call)
+    assert "corridor_hot_sense(d_qp->lam_x0, d_qp->lbx, d_qp->ubx, i)" in hot
+    assert "corridor_hot_sense(d_qp->lam_a0, d_qp->lba, d_qp->uba, i)" in hot
+    assert hot.index("static int corridor_hot_sense") < hot.index("int casadi_daqp_solve(")
+    assert hot.count("daqp_solve(&d->res,&d->work);") == 2  # the cold retry
+    assert "EXIT_OVERDETERMINED_INITIAL" in hot
+    changed = call.replace("? 5 : 0;\n    d->daqp.sense[p", "? 5 : 1;\n    d->daqp.sense[p")
+    for bad in (hot, changed, call * 2):
+        with pytest.raises(ValueError, match="DAQP call"):
+            codegen.hot_start_daqp(bad)
+
+
+@needs_cc
+def test_hot_started_daqp_gives_the_cold_solution_from_any_dual_guess(shared_cache, monkeypatch):
+    """The hot start changes where DAQP starts, not what it finds: from the closed loop's own
+    (shifted) multipliers and from random ones, whose working sets are wrong or dependent, the
+    generated solver gives the cold-started one's solution."""
+    monkeypatch.setenv(CACHE_ENV, str(shared_cache))
+    env = gym.make("CorridorTracking-v0", scenario="recovery_line")
+    hot = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=True)
+    cold = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=True, hot_start=False)
+    assert hot.problem.cache_file != cold.problem.cache_file
+    a_hot, s_hot = closed_loop(hot)
+    a_cold, s_cold = closed_loop(cold)
+    np.testing.assert_allclose(a_hot, a_cold, rtol=0, atol=1e-9)
+    assert s_hot == s_cold
+    env.reset(seed=0)
+    prob_h, prob_c = hot.problem, cold.problem
+    P = params_vector(prob_h, env.unwrapped)
+    w0 = prob_h.initial_guess(P)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        lam_w = rng.choice([-1.0, 0.0, 1.0], prob_h.n_w) * rng.uniform(0.0, 10.0, prob_h.n_w)
+        lam_g = rng.choice([-1.0, 0.0, 1.0], prob_h.n_g) * rng.uniform(0.0, 10.0, prob_h.n_g)
+        out_h = prob_h.step.numpy(w0, P, lam_w, lam_g)
+        out_c = prob_c.step.numpy(w0, P, lam_w, lam_g)
+        np.testing.assert_allclose(out_h[:prob_h.n_w], out_c[:prob_h.n_w], rtol=0, atol=1e-8)
+        assert prob_h.step.stats()["success"] == prob_c.step.stats()["success"]
+
+
 @needs_cc
 def test_body_variant_generated_with_multiple_shooting(shared_cache, monkeypatch):
     """``improved_footprint`` (multiple shooting, qrqp): the generated solver gives the closed
