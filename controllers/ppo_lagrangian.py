@@ -8,9 +8,10 @@ body contact) and ``d`` the budget ``cost_limit``. As OmniSafe 0.5's ``PPOLag``:
   the discounted cost returns, and GAE cost advantages ``A_c`` (same gamma and lambda as the reward);
 * the **penalised advantage** ``(A_r - lambda A_c) / (1 + lambda)`` in PPO's clipped surrogate, with
   ``A_r`` standardised and ``A_c`` centred over the rollout (OmniSafe's buffer does the same;
-  ``cost_advantage="standardise"`` also divides ``A_c`` by its standard deviation, so that a cost
-  whose per-step values span hundreds, such as a termination charged its remaining samples, does not
-  swamp the reward's unit-scale advantage; ``lambda`` then weighs two unit-scale terms);
+  ``cost_advantage="standardise"`` also divides ``A_c`` by its standard deviation where that
+  exceeds 1, one cost unit: a cost whose per-step values span hundreds, such as a termination
+  charged its remaining samples, then does not swamp the reward's unit-scale advantage, and a
+  rollout with almost no cost is not scaled up to unit size from its critic's noise);
 * the **multiplier** ``lambda >= 0`` updated once per rollout, *before* the policy update, by its
   own Adam optimiser on the loss ``-lambda (J_c - d)`` (``J_c`` the mean cost of the episodes that
   ended in the rollout), then clamped at 0 (and at ``lagrange_max``). Its step size
@@ -236,8 +237,10 @@ class PPOLagrangian(PPO):
         a_r = buf.advantages
         a_r = (a_r - a_r.mean()) / (a_r.std() + 1e-8)
         a_c = adv - adv.mean()
-        if getattr(self, "cost_advantage", "centre") == "standardise":   # models saved before it: centre
-            a_c = a_c / (a_c.std() + 1e-8)
+        if self.cost_advantage == "standardise":
+            a_c = a_c / max(float(a_c.std()), 1.0)
+        elif self.cost_advantage != "centre":  # set by load(..., cost_advantage=...) unchecked
+            raise ValueError(f"cost_advantage must be one of {COST_ADVANTAGES}, got {self.cost_advantage!r}")
         buf.advantages = ((a_r - self.lagrange * a_c) / (1.0 + self.lagrange)).astype(np.float32)
 
     # ------------------------------------------------------------------ training

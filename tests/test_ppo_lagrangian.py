@@ -77,16 +77,33 @@ def test_penalised_advantage_combines_standardised_reward_and_centred_cost_advan
     np.testing.assert_allclose(combined, (a_r - 3.0 * (a_c - a_c.mean())) / 4.0, rtol=1e-4, atol=1e-5)
 
 
-def test_standardised_cost_advantage_has_unit_scale():
-    venv = VecNormalize(DummyVecEnv([lambda: CostEnv(10, None)] * 2), norm_reward=False)
+class ScaledCostEnv(CostEnv):
+    """CostEnv with every cost multiplied by ``scale`` (a cost advantage of that spread)."""
+
+    def __init__(self, scale: float) -> None:
+        super().__init__(10, None)
+        self.scale = scale
+
+    def step(self, action):
+        obs, r, term, trunc, info = super().step(action)
+        return obs, r, term, trunc, {"contact_cost": self.scale * info["contact_cost"]}
+
+
+@pytest.mark.parametrize("scale", [100.0, 0.01])
+def test_standardised_cost_advantage_is_divided_by_its_spread_above_one(scale):
+    venv = VecNormalize(DummyVecEnv([lambda: ScaledCostEnv(scale)] * 2), norm_reward=False)
     model = _Snapshot("MlpPolicy", venv, n_steps=20, batch_size=20, n_epochs=1, device="cpu", seed=0,
                       lagrange_init=3.0, lagrange_lr=0.0, cost_advantage="standardise")
     model.learn(40)
     combined, a_r, a_c = model.snap
-    assert a_c.std() > 0
     a_r = (a_r - a_r.mean()) / (a_r.std() + 1e-8)
-    a_c = (a_c - a_c.mean()) / (a_c.std() + 1e-8)
-    np.testing.assert_allclose(combined, (a_r - 3.0 * a_c) / 4.0, rtol=1e-4, atol=1e-5)
+    centred = a_c - a_c.mean()
+    spread = centred.std()
+    assert (spread > 1.0) == (scale > 1.0)             # large costs spread above one cost unit
+    np.testing.assert_allclose(combined, (a_r - 3.0 * centred / max(spread, 1.0)) / 4.0,
+                               rtol=1e-4, atol=1e-5)
+    if scale > 1.0:                                      # not the centred-only form
+        assert not np.allclose(combined, (a_r - 3.0 * centred) / 4.0, rtol=1e-3, atol=1e-3)
 
 
 def test_cost_critic_learns_the_discounted_cost_return():
@@ -117,6 +134,14 @@ def test_multiplier_and_cost_critic_are_saved_and_bad_settings_rejected(tmp_path
     model.save(tmp_path / "m.zip")
     again = PPOLagrangian.load(tmp_path / "m.zip", device="cpu")
     assert again.lagrange == pytest.approx(model.lagrange) and again.cost_limit == 1.0
+    assert again.cost_advantage == "centre"
+    scaled = _model(True, cost_advantage="standardise")
+    scaled.save(tmp_path / "s.zip")
+    assert PPOLagrangian.load(tmp_path / "s.zip", device="cpu").cost_advantage == "standardise"
+    typo = PPOLagrangian.load(tmp_path / "s.zip", env=scaled.get_env(), device="cpu",
+                              cost_advantage="standardize")
+    with pytest.raises(ValueError, match="cost_advantage"):
+        typo.learn(40)
     for p, q in zip(model.cost_critic.parameters(), again.cost_critic.parameters(), strict=True):
         assert th.equal(p, q)
     for bad in ({"cost_limit": -1.0}, {"lagrange_lr": float("nan")}, {"lagrange_init": True},
