@@ -35,7 +35,7 @@ import casadi as ca
 import numpy as np
 
 __all__ = ["CODEGEN_FLAGS", "LIB_SUFFIX", "casadi_directory", "generate_source", "compile_command",
-           "compile_library", "GeneratedFunction", "hot_start_daqp", "supported"]
+           "compile_library", "GeneratedFunction", "hot_start_daqp", "hot_start_signature", "supported"]
 
 logger = logging.getLogger(__name__)
 
@@ -98,6 +98,13 @@ static int corridor_hot_sense(const casadi_real* lam, const casadi_real* lb, con
   if (lam[i] > 0 && ub[i] < 1e20) return 1;
   return 0;
 }
+/* 1 when the hot start marked an inequality active (else the cold retries cannot help). */
+static int corridor_any_hot(const struct casadi_daqp_data* d) {
+  casadi_int i;
+  const struct casadi_qp_prob* p_qp = d->prob->qp;
+  for (i=0;i<p_qp->nx+p_qp->na;++i) if (d->daqp.sense[i]==1 || d->daqp.sense[i]==3) return 1;
+  return 0;
+}
 /* The cold working set (CasADi's): the equalities only. */
 static void corridor_cold_sense(struct casadi_daqp_data* d) {
   casadi_int i;
@@ -107,27 +114,42 @@ static void corridor_cold_sense(struct casadi_daqp_data* d) {
   for (i=0;i<p_qp->na;++i) d->daqp.sense[p_qp->nx+i] = d_qp->lba[i]==d_qp->uba[i] ? 5 : 0;
 }
 """
-_HOT_SETUP = """  flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));
-  if (flag==EXIT_OVERDETERMINED_INITIAL) {  /* hot working set dependent: start cold */
+_HOT_SETUP = """  int corridor_hot = corridor_any_hot(d);
+  flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));
+  if (corridor_hot && flag==EXIT_OVERDETERMINED_INITIAL) {  /* hot set dependent: start cold */
     free_daqp_ldp(&d->work);
     corridor_cold_sense(d);
+    corridor_hot = 0;
     d->work.settings = (DAQPSettings*) (&p->settings);
     flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));
   }
-  if (flag<0) return 1;
+  if (flag<0) {  /* setup_daqp frees its workspace on failure, not the LDP */
+    free_daqp_ldp(&d->work);
+    return 1;
+  }
 """
 _HOT_SOLVE = """  daqp_solve(&d->res,&d->work);
-  if (d->res.exitflag!=EXIT_OPTIMAL) {  /* not optimal from the hot working set: solve cold */
+  if (corridor_hot && d->res.exitflag!=EXIT_OPTIMAL) {  /* not optimal from the hot set: cold */
     d->work.settings = 0;
     free_daqp_workspace(&d->work);
     free_daqp_ldp(&d->work);
     corridor_cold_sense(d);
     d->work.settings = (DAQPSettings*) (&p->settings);
     flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));
-    if (flag<0) return 1;
+    if (flag<0) {
+      free_daqp_ldp(&d->work);
+      return 1;
+    }
     daqp_solve(&d->res,&d->work);
   }
 """
+
+
+def hot_start_signature() -> str:
+    """A digest of the hot-start patch (part of the cache key of the generated solvers)."""
+    import hashlib
+
+    return hashlib.sha256("\0".join((_HOT_HELPERS, _HOT_SETUP, _HOT_SOLVE)).encode()).hexdigest()[:16]
 
 
 def hot_start_daqp(source: str) -> str:

@@ -858,10 +858,14 @@ class NLPProblem:
         hessian = repr(BOUND_TOL)
         if s.solver.plugin == "sqpmethod" and s.solver.convexify:
             hessian += f" {HESSIAN_AUGMENTATION!r}"
-        solver = dataclasses.replace(s.solver, deadline_s=None)  # not in the artifact
-        flags = codegen.CODEGEN_FLAGS if s.solver.generate == "solver" else JIT_FLAGS
+        generated = s.solver.generate == "solver"
+        # not in the artifact: the deadline; the hot start outside the generated solver
+        solver = dataclasses.replace(s.solver, deadline_s=None,
+                                     hot_start=s.solver.hot_start and generated)
+        flags = codegen.CODEGEN_FLAGS if generated else JIT_FLAGS
+        hot = f"hot start {codegen.hot_start_signature()}" if solver.hot_start else "cold start"
         for part in (str(_CACHE_FORMAT), ca.__version__, platform.machine(), platform.system(),
-                     s.solver.c_compiler, " ".join(flags), repr(solver), s.shooting,
+                     s.solver.c_compiler, " ".join(flags), repr(solver), hot, s.shooting,
                      repr(sorted(solver.casadi_options(s.shooting).items())), hessian,
                      graph.serialize(), bounds.serialize(), self.lateral.serialize()):
             h.update(part.encode())

@@ -13,6 +13,7 @@ import pytest
 from test_nmpc_compiled import params_vector  # the NLP's parameter vector at the env's state
 
 import corridor_env  # noqa: F401
+from controllers import codegen
 from controllers.nlp import CACHE_ENV, GeneratedStep
 from controllers.nmpc import NMPCPolicy
 
@@ -73,8 +74,6 @@ def test_generated_solver_gives_the_closed_loop_of_sqpmethod(shared_cache, monke
 
 
 def test_hot_start_patch_replaces_the_daqp_call_once_and_refuses_unknown_code():
-    from controllers import codegen
-
     call = ("int casadi_daqp_solve(struct casadi_daqp_data* d) {\n"
             "    d->daqp.sense[i] = d_qp->lbx[i]==d_qp->ubx[i] ? 5 : 0;\n"
             "    d->daqp.sense[p_qp->nx+i] = d_qp->lba[i]==d_qp->uba[i] ? 5 : 0;\n"
@@ -93,7 +92,7 @@ def test_hot_start_patch_replaces_the_daqp_call_once_and_refuses_unknown_code():
 
 
 @needs_cc
-def test_hot_started_daqp_gives_the_cold_solution_from_any_dual_guess(shared_cache, monkeypatch):
+def test_hot_started_daqp_gives_the_cold_solution_from_any_dual_guess(shared_cache, monkeypatch, tmp_path):
     """The hot start changes where DAQP starts, not what it finds: from the closed loop's own
     (shifted) multipliers and from random ones, whose working sets are wrong or dependent, the
     generated solver gives the cold-started one's solution."""
@@ -102,6 +101,13 @@ def test_hot_started_daqp_gives_the_cold_solution_from_any_dual_guess(shared_cac
     hot = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=True)
     cold = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=True, hot_start=False)
     assert hot.problem.cache_file != cold.problem.cache_file
+    # the patch applies to the C that CasADi generates for the policy (not only to a sample)
+    plain = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=False)
+    source = codegen.generate_source(plain.problem.checked_step(plain.problem.step.function),
+                                     tmp_path / "src")
+    assert "corridor_hot_sense(d_qp->lam_x0" in source.read_text()
+    # at this small horizon the two closed loops coincide; at N = 20 they differ at the SQP's
+    # tolerance (docs/design-notes.md)
     a_hot, s_hot = closed_loop(hot)
     a_cold, s_cold = closed_loop(cold)
     np.testing.assert_allclose(a_hot, a_cold, rtol=0, atol=1e-9)
