@@ -241,6 +241,9 @@ class RandomTrackingEnv(gym.Env):
         if not is_integer(index) or index < 0 or self.validation_episodes == 0:
             raise ValueError("index must be a non-negative integer and needs validation_episodes > 0, "
                              f"got {index!r}")
+        for key in env_overrides:
+            if key in _DRAWN:
+                raise ValueError(f"{key} is drawn by RandomTrackingEnv and must not be given")
         rng = np.random.default_rng([self.validation_seed, int(index) % self.validation_episodes])
         config = self._draw_config(rng)
         env = CorridorTrackingEnv(**config, initial_error_range=self.initial_error_range,

@@ -146,6 +146,8 @@ def test_validation_case_is_the_reset_draw_as_a_standalone_env():
     assert glob.obs_frame == "global"
     with pytest.raises(ValueError, match="index"):
         val.validation_case(-1)
+    with pytest.raises(ValueError, match="radius"):
+        val.validation_case(0, radius=3.0)
     with pytest.raises(ValueError, match="validation_episodes"):
         RandomTrackingEnv(horizon=3, n_samples=5).validation_case(0)
 
