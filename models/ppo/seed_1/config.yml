@@ -6,7 +6,7 @@
           eval_freq: 100000
           n_episodes: 50
       - corridor_nmpc.training.ComputeBudget:
-          cpu_minutes: 6
+          cpu_minutes: 30
   - - clip_range
     - 0.2
   - - ent_coef
@@ -28,7 +28,7 @@
   - - n_steps
     - 1024
   - - n_timesteps
-    - 1000000.0
+    - 1500000.0
   - - normalize
     - '{''norm_obs'': True, ''norm_reward'': True, ''clip_obs'': 10.0, ''clip_reward'':
       1.0e6}'

@@ -2,7 +2,7 @@
 - - - algo
     - ppo
   - - conf_file
-    - /work/rl-snapshot/models/hyperparams/ppo.yml
+    - /work/main/models/hyperparams/ppo.yml
   - - device
     - cpu
   - - env
@@ -20,7 +20,7 @@
   - - hyperparams
     - null
   - - log_folder
-    - /work/rl_campaign/ppo_s3/logs
+    - /work/rl_campaign30/ppo_s3/logs
   - - log_interval
     - -1
   - - max_total_trials

@@ -2,7 +2,7 @@
 - - - algo
     - ppo_lagrangian
   - - conf_file
-    - /work/rl-snapshot/models/hyperparams/ppo_lagrangian.yml
+    - /work/main/models/hyperparams/ppo_lagrangian.yml
   - - device
     - cpu
   - - env
@@ -20,7 +20,7 @@
   - - hyperparams
     - null
   - - log_folder
-    - /work/rl_campaign/ppo_lagrangian_s2/logs
+    - /work/rl_campaign30/ppo_lagrangian_s2/logs
   - - log_interval
     - -1
   - - max_total_trials

@@ -2,7 +2,7 @@
 - - - algo
     - sac
   - - conf_file
-    - /work/rl-snapshot/models/hyperparams/sac.yml
+    - /work/main/models/hyperparams/sac.yml
   - - device
     - cpu
   - - env
@@ -20,7 +20,7 @@
   - - hyperparams
     - null
   - - log_folder
-    - /work/rl_campaign/sac_s2/logs
+    - /work/rl_campaign30/sac_s2/logs
   - - log_interval
     - -1
   - - max_total_trials

@@ -8,7 +8,7 @@
           eval_freq: 25000
           n_episodes: 50
       - corridor_nmpc.training.ComputeBudget:
-          cpu_minutes: 6
+          cpu_minutes: 30
   - - ent_coef
     - auto
   - - env_wrapper
