@@ -78,6 +78,11 @@ def _mlp(n_in: int, hidden: tuple[int, ...]) -> th.nn.Module:
 COST_ADVANTAGES = ("centre", "standardise")
 
 
+def _check_cost_advantage(value: Any) -> None:
+    if value not in COST_ADVANTAGES:
+        raise ValueError(f"cost_advantage must be one of {COST_ADVANTAGES}, got {value!r}")
+
+
 class PPOLagrangian(PPO):
     """PPO with a cost critic and a Lagrange multiplier on the episode cost (module docstring).
 
@@ -102,8 +107,7 @@ class PPOLagrangian(PPO):
             raise ValueError(f"lr_floor must be in [0, 1], got {lr_floor!r}")
         if not isinstance(cost_key, str) or not cost_key:
             raise ValueError(f"cost_key must be a non-empty str, got {cost_key!r}")
-        if cost_advantage not in COST_ADVANTAGES:
-            raise ValueError(f"cost_advantage must be one of {COST_ADVANTAGES}, got {cost_advantage!r}")
+        _check_cost_advantage(cost_advantage)
         arch = tuple(int(h) for h in cost_net_arch)
         if not arch or any(h < 1 for h in arch):
             raise ValueError(f"cost_net_arch must be positive layer sizes, got {cost_net_arch!r}")
@@ -237,10 +241,9 @@ class PPOLagrangian(PPO):
         a_r = buf.advantages
         a_r = (a_r - a_r.mean()) / (a_r.std() + 1e-8)
         a_c = adv - adv.mean()
+        _check_cost_advantage(self.cost_advantage)  # load(..., cost_advantage=...) sets it unchecked
         if self.cost_advantage == "standardise":
             a_c = a_c / max(float(a_c.std()), 1.0)
-        elif self.cost_advantage != "centre":  # set by load(..., cost_advantage=...) unchecked
-            raise ValueError(f"cost_advantage must be one of {COST_ADVANTAGES}, got {self.cost_advantage!r}")
         buf.advantages = ((a_r - self.lagrange * a_c) / (1.0 + self.lagrange)).astype(np.float32)
 
     # ------------------------------------------------------------------ training

@@ -105,6 +105,13 @@ _DRAWN = ("scenario", "path", "initial_error_range", "speed", "angle", "radius",
           "plant_effects")
 
 
+def _check_not_drawn(kwargs: dict[str, Any]) -> None:
+    """ValueError naming the first keyword of ``kwargs`` that the training distribution draws."""
+    for key in _DRAWN:
+        if key in kwargs:
+            raise ValueError(f"{key} is drawn by RandomTrackingEnv and must not be given")
+
+
 def _interval(name: str, value: tuple[float, float], positive: bool = False) -> tuple[float, float]:
     try:
         lo, hi = (float(v) for v in value)
@@ -161,9 +168,7 @@ class RandomTrackingEnv(gym.Env):
             raise ValueError(f"p_circle must be a number in [0, 1], got {p_circle!r}") from None
         if not 0.0 <= p <= 1.0:
             raise ValueError(f"p_circle must be in [0, 1], got {p_circle!r}")
-        for key in _DRAWN:
-            if key in env_kwargs:
-                raise ValueError(f"{key} is drawn by RandomTrackingEnv and must not be given")
+        _check_not_drawn(env_kwargs)
         if reward not in REWARDS:
             raise ValueError(f"reward must be one of {REWARDS}, got {reward!r}")
         if not is_integer(validation_episodes) or validation_episodes < 0:
@@ -241,13 +246,9 @@ class RandomTrackingEnv(gym.Env):
         if not is_integer(index) or index < 0 or self.validation_episodes == 0:
             raise ValueError("index must be a non-negative integer and needs validation_episodes > 0, "
                              f"got {index!r}")
-        for key in env_overrides:
-            if key in _DRAWN:
-                raise ValueError(f"{key} is drawn by RandomTrackingEnv and must not be given")
-        rng = np.random.default_rng([self.validation_seed, int(index) % self.validation_episodes])
-        config = self._draw_config(rng)
-        env = CorridorTrackingEnv(**config, initial_error_range=self.initial_error_range,
-                                  **{**self.env_kwargs, **env_overrides})
+        _check_not_drawn(env_overrides)
+        rng = self._validation_rng(int(index))
+        env = self._build(self._draw_config(rng), **env_overrides)
         return env, int(rng.integers(2**31 - 1))
 
     def eval_env_kwargs(self) -> dict[str, Any]:
@@ -291,8 +292,13 @@ class RandomTrackingEnv(gym.Env):
         return {"scenario": "recovery_line", "angle": float(rng.uniform(*self.line_angle)),
                 "speed": float(rng.uniform(*self.line_speed))}
 
-    def _build(self, config: dict[str, Any]) -> CorridorTrackingEnv:
-        return CorridorTrackingEnv(**config, initial_error_range=self.initial_error_range, **self.env_kwargs)
+    def _build(self, config: dict[str, Any], **env_overrides: Any) -> CorridorTrackingEnv:
+        return CorridorTrackingEnv(**config, initial_error_range=self.initial_error_range,
+                                   **{**self.env_kwargs, **env_overrides})
+
+    def _validation_rng(self, index: int) -> np.random.Generator:
+        """The generator of validation draw ``index`` (modulo ``validation_episodes``)."""
+        return np.random.default_rng([self.validation_seed, index % self.validation_episodes])
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -307,7 +313,7 @@ class RandomTrackingEnv(gym.Env):
                              f"validation_episodes > 0, got {index!r}")
         if self.validation_episodes > 0:
             i = (self._episode if index is None else int(index)) % self.validation_episodes
-            rng = np.random.default_rng([self.validation_seed, i])
+            rng = self._validation_rng(i)
             info_extra = {"validation_index": i}
         else:
             rng = self.np_random
