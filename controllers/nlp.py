@@ -222,11 +222,22 @@ class GeneratedStep:
 
     def __init__(self, library: Path, theta: np.ndarray, problem: NLPProblem) -> None:
         self.library = Path(library)
-        self.theta = theta
         self._verdict = problem.kkt_verdict
         self._n_w, self._n_g, self._n_p = problem.n_w, problem.n_g, problem.n_p
         self._fn = codegen.GeneratedFunction(self.library, "nmpc_step")
+        self.theta = theta
         self._stats: dict[str, Any] = {}
+
+    @property
+    def theta(self) -> np.ndarray:
+        """The runtime parameters ``theta`` of the next calls (written into the input buffer
+        when set, not on every call; assign a new array to change them)."""
+        return self._theta
+
+    @theta.setter
+    def theta(self, value: np.ndarray) -> None:
+        self._theta = np.array(value, dtype=np.float64)
+        self._fn.inputs[1][self._n_p:] = self._theta
 
     def __call__(self, x0: Any, P: Any, lam_x0: Any, lam_g0: Any) -> Any:
         return ca.DM(self.numpy(np.asarray(x0, dtype=np.float64).ravel(),
@@ -240,25 +251,25 @@ class GeneratedStep:
         ins = fn.inputs
         ins[0][:] = x0
         ins[1][:self._n_p] = P
-        ins[1][self._n_p:] = self.theta
         ins[2][:] = lam_x0
         ins[3][:] = lam_g0
         rc = fn()
         out = fn.outputs[0]
         n_w, n_g = self._n_w, self._n_g
-        du, grad_f, viol = out[-3:]
+        du, grad_f, viol = out[-3:].tolist()
         if rc != 0:
             self._stats = {"return_status": f"Solver_Error (generated solver returned {rc})",
                            "success": False, "iter_count": 0}
-        elif not np.isfinite(out).all():
+        elif not math.isfinite(float(np.add.reduce(out))):  # NaN or inf anywhere
             self._stats = {"return_status": "Not_Converged (generated solver: not finite)",
                            "success": False, "iter_count": 0}
         else:
-            ok, detail = self._verdict(float(du), float(grad_f), float(viol), out[n_w:2 * n_w],
-                                       out[2 * n_w:2 * n_w + n_g])
-            self._stats = {"return_status": "Solve_Succeeded" if ok
-                           else f"Not_Converged (generated solver; {detail})",
-                           "success": ok, "iter_count": 0, "kkt": detail}
+            ok, detail = self._verdict(du, grad_f, viol, out[n_w:2 * n_w], out[2 * n_w:2 * n_w + n_g],
+                                       detail=False)
+            self._stats = ({"return_status": "Solve_Succeeded", "success": True, "iter_count": 0}
+                           if ok else
+                           {"return_status": f"Not_Converged (generated solver; {detail})",
+                            "success": False, "iter_count": 0})
         return out[:-3].copy()
 
     def stats(self) -> dict[str, Any]:
@@ -273,6 +284,7 @@ class GeneratedStep:
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._fn = codegen.GeneratedFunction(self.library, "nmpc_step")
+        self.theta = self._theta
 
 
 def _shift_index(blocks: list[tuple[int, int, int]], n: int) -> np.ndarray:
@@ -302,8 +314,9 @@ class NLPProblem:
     """One NMPC optimal-control problem [2.2-2.15], built once from :class:`NMPCSettings`.
 
     Layout of ``P``, ``w`` and ``g`` in the module doc. Attributes used by the policy: ``n_p``,
-    ``n_w``, ``n_g``, the bounds ``lbw``/``ubw``/``lbg``/``ubg``, ``shift_w``/``shift_g`` (index
-    arrays that shift a solution one step along the time axis, last step repeated),
+    ``n_w``, ``n_g``, ``soft`` (slack variables in ``w``), the bounds ``lbw``/``ubw``/``lbg``/
+    ``ubg``, ``shift_w``/``shift_g`` (index arrays that shift a solution one step along the time
+    axis, last step repeated),
     ``state_offset`` (index of X_1 in ``w``, multiple shooting only), the CasADi functions
     ``step`` (one solve and max |e_lat,i| of its solution in one call), ``solver`` (its
     ``nlpsol``; None when ``step`` came from the compiled cache), ``lateral``, ``cost``,
@@ -318,6 +331,8 @@ class NLPProblem:
     def __init__(self, settings: NMPCSettings, fixed_rows: bool = False) -> None:
         self.settings = s = settings
         self.fixed_rows = bool(fixed_rows)
+        self.soft = s.soft  # slack variables S_i in w (read per solve)
+        self._tol = s.solver.tol
         self.N = s.horizon
         self.n_p = STATE_DIM + (self.N + 1) * ROW
         self._theta = ca.SX.sym("theta", N_THETA)
@@ -690,14 +705,18 @@ class NLPProblem:
         return self.kkt_verdict(du, grad_f, viol, lam_w, lam_g)
 
     def kkt_verdict(self, du: float, grad_f: float, viol: float, lam_w: np.ndarray,
-                    lam_g: np.ndarray) -> tuple[bool, str]:
+                    lam_g: np.ndarray, detail: bool = True) -> tuple[bool, str]:
         """The test of :meth:`kkt_status` on given residuals ``|grad L|_inf``, ``|grad J|_inf``
         and the largest bound or row violation (computed in Python by :meth:`kkt`, or in the
-        generated solver, :meth:`checked_step`)."""
-        tol = self.settings.solver.tol
-        s_d = max(100.0, (np.abs(lam_w).sum() + np.abs(lam_g).sum()) / (self.n_w + self.n_g)) / 100.0
+        generated solver, :meth:`checked_step`); the text says why (with ``detail=False`` only
+        when the test fails: the per-step fast path)."""
+        tol = self._tol
+        s_d = max(100.0, (np.add.reduce(np.abs(lam_w)) + np.add.reduce(np.abs(lam_g)))
+                  / (self.n_w + self.n_g)) / 100.0
         limit = STALL_FACTOR * tol * s_d * max(1.0, grad_f / 100.0)
         ok = bool(viol <= tol and du <= limit)
+        if ok and not detail:
+            return ok, ""
         return ok, f"KKT residual {du:.1e} (limit {limit:.1e}), row violation {viol:.1e}"
 
     def _jit_options(self, directory: Path) -> dict[str, Any]:

@@ -231,6 +231,7 @@ class NMPCPolicy:
         self._P = np.zeros(self.problem.n_p)
         self._limit = settings.params.torque_limit
         self._budget = settings.solver.budget_s  # deployment deadline (wall s), inf in evaluation
+        self._d_safe = settings.params.d_safe
         self._t_start = time.perf_counter()  # wall clock at the call of predict / solve_global
         # qrqp takes the multipliers it is warm-started with as its initial working set: IPOPT's
         # interior multipliers of inactive constraints are cleared before they warm-start it
@@ -523,7 +524,8 @@ class NMPCPolicy:
         return None
 
     def _solve_params(self, P: np.ndarray, index: int) -> tuple[np.ndarray, PolicyInfo]:
-        offset = bool(np.any(self.torque_offset != 0.0))
+        d_hat = self.torque_offset
+        offset = bool(d_hat[0] != 0.0 or d_hat[1] != 0.0)  # (NaN counts as an offset)
         if offset:
             # offset-free: plan the applied torque a = tau + d within the shifted bounds (module doc)
             nominal = self.problem.torque_bounds()
@@ -544,7 +546,7 @@ class NMPCPolicy:
 
     def _solve_chain(self, P: np.ndarray, index: int) -> tuple[np.ndarray, PolicyInfo, bool]:
         """The solve and the fallback chain of the module doc; the flag: out of time."""
-        if not math.isfinite(float(P.sum())):  # NaN or inf anywhere
+        if not math.isfinite(float(np.add.reduce(P))):  # NaN or inf anywhere
             self._solutions.pop(index, None)
             logger.debug("NMPC env %d: invalid observation, fallback zero torque", index)
             return (np.zeros(ACTION_DIM), policy_info("invalid_observation", False, 0.0, 0, "zero"),
@@ -671,7 +673,7 @@ class NMPCPolicy:
                            time.perf_counter() - t0, 0)
         n_w, n_g = prob.n_w, prob.n_g
         status = str(stats.get("return_status", "unknown"))
-        finite = math.isfinite(float(out.sum()))
+        finite = math.isfinite(float(np.add.reduce(out)))
         success = bool(stats.get("success", False)) and finite
         w, lam_w, lam_g = out[:n_w], out[n_w:2 * n_w], out[2 * n_w:2 * n_w + n_g]
         name = prob.settings.solver.name
@@ -703,8 +705,7 @@ class NMPCPolicy:
             success = True
             status = f"Solve_Succeeded (scaled KKT; {status})"
         return _Result(status, success, w, lam_w, lam_g, elapsed, int(stats.get("iter_count", 0)),
-                       max(0.0, float(out[-1]) - self.settings.params.d_safe)
-                       if prob.settings.soft else None,
+                       max(0.0, float(out[-1]) - self._d_safe) if prob.soft else None,
                        out_of_time=status in _OUT_OF_TIME, finite=finite)
 
 

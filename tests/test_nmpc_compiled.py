@@ -90,6 +90,7 @@ def test_per_call_torque_bounds_use_the_same_artifact(tmp_path, monkeypatch):
     env, base = setup()
     prob = NLPProblem(settings_from_env(env, "improved", horizon=HORIZON, compiled=True))
     P = params_vector(prob, base)
+    nominal, before = prob.torque_bounds(), solve(prob, P)
     prob.set_torque_bounds([-3.0, -4.0], [2.0, 5.0])
     tau = solve(prob, P)[:2 * HORIZON].reshape(HORIZON, 2)
     assert np.all(tau[:, 0] >= -3.0 - 1e-9) and np.all(tau[:, 0] <= 2.0 + 1e-9)
@@ -100,6 +101,10 @@ def test_per_call_torque_bounds_use_the_same_artifact(tmp_path, monkeypatch):
     np.testing.assert_allclose(solve(prob, P), solve(plain, P), rtol=1e-9, atol=1e-9)
     with pytest.raises(ValueError, match="torque bounds"):
         prob.set_torque_bounds([1.0, 1.0], [0.0, 2.0])
+    # the bounds are written into the solver's parameters when set, not per call: back to the
+    # nominal ones, the same solution as before
+    prob.set_torque_bounds(*nominal)
+    np.testing.assert_array_equal(solve(prob, P), before)
 
 
 BUILD = """
