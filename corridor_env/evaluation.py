@@ -28,7 +28,7 @@ import numpy as np
 
 from corridor_env.env_ids import ENV_ID
 from corridor_env.metrics import aggregate_metrics, fallback_pct, infeasible_start
-from corridor_env.params import MAX_N_SAMPLES, check_integer
+from corridor_env.params import MAX_N_SAMPLES, check_integer, check_n_jobs
 from corridor_env.runner import Policy, run_episode
 from corridor_env.scenarios import MULTI_IC_STUDIES, SCENARIOS, episodes_of
 
@@ -517,14 +517,6 @@ def evaluate(
                             {"seed": int(seed), "n_jobs": n_jobs, "n_samples": n_samples,
                              "n_tasks": len(tasks), "wall_time_s": wall,
                              "tasks_from_checkpoint": loaded_tasks})
-
-
-def check_n_jobs(n_jobs: Any) -> int:
-    """``n_jobs`` as an int: a positive worker count or -1 (all cores); ValueError naming it."""
-    value = check_integer("n_jobs", n_jobs, -1, 10**6)
-    if value == 0:
-        raise ValueError("n_jobs must be a positive integer or -1 (all cores), got 0")
-    return value
 
 
 def paper_pairs(labels: Mapping[str, str] | None = None) -> dict[str, list[str]]:

@@ -65,6 +65,14 @@ def check_integer(name: str, value: object, low: int, high: int, *, unit: str = 
     return v
 
 
+def check_n_jobs(n_jobs: object) -> int:
+    """``n_jobs`` as an int: a positive worker count or -1 (all cores); ValueError naming it."""
+    value = check_integer("n_jobs", n_jobs, -1, 10**6)
+    if value == 0:
+        raise ValueError("n_jobs must be a positive integer or -1 (all cores), got 0")
+    return value
+
+
 def check_bool(name: str, value: object) -> bool:
     """``value`` as a bool; anything but ``True``/``False`` (or numpy bools) is a
     :class:`ParameterTypeError` naming ``name`` (``"no"`` is not False)."""

@@ -29,6 +29,7 @@ from corridor_env.metrics import (
     summarise,
     table_header,
 )
+from corridor_env.params import check_n_jobs
 
 if TYPE_CHECKING:
     from corridor_env.evaluation import Case, EpisodeRecord, EvaluationResult
@@ -133,12 +134,14 @@ def _directory(out: str | Path) -> Path:
 
 def write_evaluation(result: EvaluationResult, out: str | Path, *, figures: bool = True,
                      title: str = "Evaluation", columns: Sequence[str] | None = None,
-                     header: str = "") -> Path:
+                     header: str = "", n_jobs: int = 1) -> Path:
     """``tables.json``, ``tables.md``, ``runs.json`` and (``figures``) ``<case>.png`` in ``out``;
     returns ``out``.
 
     With ``columns`` (a comparison) ``tables.json`` holds :meth:`EvaluationResult.summaries`
-    instead of the paper schema."""
+    instead of the paper schema. ``n_jobs``: processes that draw the figures (joblib, as
+    :func:`~corridor_env.evaluation.evaluate`; the same files as with one)."""
+    n_jobs = check_n_jobs(n_jobs)
     out = _directory(out)
     tables = result.tables if columns is None else result.summaries()
     (out / "tables.json").write_text(json.dumps(tables, indent=2) + "\n")
@@ -146,10 +149,18 @@ def write_evaluation(result: EvaluationResult, out: str | Path, *, figures: bool
     runs = [r.to_json() for r in result.episodes]
     (out / "runs.json").write_text(json.dumps({"meta": result.meta, "runs": runs}, indent=1) + "\n")
     if figures:
+        jobs = []
         for case in result.cases:
             recs = [r for r in result.episodes if r.case == case.name]
             if recs and all(r.series for r in recs):
-                plot_case(case, recs, out / f"{case.name}.png", result.labels)
+                jobs.append((case, recs, out / f"{case.name}.png", result.labels))
+        if n_jobs == 1 or len(jobs) < 2:
+            for job in jobs:
+                plot_case(*job)
+        else:
+            from joblib import Parallel, delayed
+
+            Parallel(n_jobs=n_jobs)(delayed(plot_case)(*job) for job in jobs)
     return out
 
 

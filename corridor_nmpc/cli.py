@@ -172,7 +172,7 @@ def _reproduce(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
     result.meta["command"] = "corridor-nmpc reproduce " + " ".join(args.argv)
     result.meta["solver"] = args.solver
     write_evaluation(result, out, figures=not args.no_figures, title="Reproduced simulation study",
-                     header=f"Solver: `{args.solver}`.")
+                     header=f"Solver: `{args.solver}`.", n_jobs=args.jobs)
     md = (out / "tables.md").read_text()
     logger.info("%d episodes in %.1f s on %d workers; results in %s", len(result.episodes),
                 result.wall_time_s, args.jobs, out)

@@ -152,9 +152,16 @@ def test_save_writes_tables_runs_and_figures(tmp_path):
     assert len(runs) == 2 * (1 + len(MULTI_IC_PAIRS))
     assert all(not r["first_success"] and r["infeasible_start"] for r in runs if r["controller"] == "hard")
     assert (out / "recovery_line.png").stat().st_size > 1000 and (out / "multi_ic_circle.png").is_file()
+    # the figures drawn by two processes are the same files
+    par = write_evaluation(result, tmp_path / "par", n_jobs=2)
+    for name in ("recovery_line.png", "multi_ic_circle.png", "tables.json", "runs.json"):
+        assert (par / name).read_bytes() == (out / name).read_bytes(), name
     (tmp_path / "file").write_text("x")
     with pytest.raises(ValueError, match="out"):
         write_evaluation(result, tmp_path / "file")
+    for bad in (0, 1.5, "2"):
+        with pytest.raises(ValueError, match="n_jobs"):
+            write_evaluation(result, tmp_path / "bad", n_jobs=bad)
 
 
 def test_paper_suite_reproduces_the_published_tables():
