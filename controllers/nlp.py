@@ -237,6 +237,7 @@ class GeneratedStep:
     @theta.setter
     def theta(self, value: np.ndarray) -> None:
         self._theta = np.array(value, dtype=np.float64)
+        self._theta.flags.writeable = False  # an in-place write would not reach the buffer
         self._fn.inputs[1][self._n_p:] = self._theta
 
     def __call__(self, x0: Any, P: Any, lam_x0: Any, lam_g0: Any) -> Any:
@@ -337,6 +338,7 @@ class NLPProblem:
         self.n_p = STATE_DIM + (self.N + 1) * ROW
         self._theta = ca.SX.sym("theta", N_THETA)
         self.theta = scenario_parameters(s)
+        self.theta.flags.writeable = False  # replaced, never written in place (set_torque_bounds)
         self._variables()
         self._predict_states()
         J = self._cost()
@@ -596,9 +598,11 @@ class NLPProblem:
             raise ValueError(f"torque bounds must have {ACTION_DIM} entries, got {lo.shape}, {hi.shape}")
         if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo < hi)):
             raise ValueError(f"torque bounds must be finite with lower < upper, got {lo}, {hi}")
-        self.theta = self.theta.copy()
-        self.theta[_TAU_MIN:_TAU_MIN + ACTION_DIM] = lo
-        self.theta[_TAU_MAX:_TAU_MAX + ACTION_DIM] = hi
+        theta = self.theta.copy()
+        theta[_TAU_MIN:_TAU_MIN + ACTION_DIM] = lo
+        theta[_TAU_MAX:_TAU_MAX + ACTION_DIM] = hi
+        theta.flags.writeable = False
+        self.theta = theta
         n_tau = ACTION_DIM * self.N
         self.lbw = self.lbw.copy()
         self.ubw = self.ubw.copy()

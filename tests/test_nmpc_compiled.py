@@ -105,6 +105,10 @@ def test_per_call_torque_bounds_use_the_same_artifact(tmp_path, monkeypatch):
     # nominal ones, the same solution as before
     prob.set_torque_bounds(*nominal)
     np.testing.assert_array_equal(solve(prob, P), before)
+    # theta is replaced, never written in place (a write would not reach the compiled buffer)
+    for theta in (prob.theta, prob.step.theta):
+        with pytest.raises(ValueError, match="read-only"):
+            theta[0] = 1.0
 
 
 BUILD = """
