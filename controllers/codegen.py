@@ -169,18 +169,23 @@ def hot_start_daqp(source: str) -> str:
 
 
 def compile_command(source: Path, library: Path, compiler: str = "gcc",
-                    flags: tuple[str, ...] = CODEGEN_FLAGS) -> list[str]:
-    """The compiler command that builds ``library`` from ``source`` (DAQP from CasADi's package)."""
+                    flags: tuple[str, ...] = CODEGEN_FLAGS,
+                    libraries: tuple[str, ...] = ("daqp",)) -> list[str]:
+    """The compiler command that builds ``library`` from ``source``, linked against
+    ``libraries`` of CasADi's package (DAQP; e.g. also ``hpipm`` and ``blasfeo`` for a solver
+    generated with HPIPM)."""
     cdir = casadi_directory()
     return [compiler, *flags, "-fPIC", "-shared", str(source), f"-I{cdir / 'include'}",
-            f"-L{cdir}", "-ldaqp", f"-Wl,-rpath,{cdir}", "-lm", "-o", str(library)]
+            f"-L{cdir}", *(f"-l{name}" for name in libraries), f"-Wl,-rpath,{cdir}", "-lm",
+            "-o", str(library)]
 
 
 def compile_library(source: Path, library: Path, compiler: str = "gcc",
-                    flags: tuple[str, ...] = CODEGEN_FLAGS) -> None:
-    """Compile ``source`` into the shared library ``library``; RuntimeError with the compiler's
-    message on failure."""
-    cmd = compile_command(source, library, compiler, flags)
+                    flags: tuple[str, ...] = CODEGEN_FLAGS,
+                    libraries: tuple[str, ...] = ("daqp",)) -> None:
+    """Compile ``source`` into the shared library ``library`` (:func:`compile_command`);
+    RuntimeError with the compiler's message on failure."""
+    cmd = compile_command(source, library, compiler, flags, libraries)
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise RuntimeError(f"compiling {source.name} failed ({proc.returncode}): "

@@ -236,8 +236,7 @@ class GeneratedStep:
 
     @theta.setter
     def theta(self, value: np.ndarray) -> None:
-        self._theta = np.array(value, dtype=np.float64)
-        self._theta.flags.writeable = False  # an in-place write would not reach the buffer
+        self._theta = _read_only(value)
         self._fn.inputs[1][self._n_p:] = self._theta
 
     def __call__(self, x0: Any, P: Any, lam_x0: Any, lam_g0: Any) -> Any:
@@ -286,6 +285,14 @@ class GeneratedStep:
         self.__dict__.update(state)
         self._fn = codegen.GeneratedFunction(self.library, "nmpc_step")
         self.theta = self._theta
+
+
+def _read_only(values: Any) -> np.ndarray:
+    """A read-only float64 copy of ``values``: runtime parameters ``theta`` are replaced, never
+    written in place (an in-place write would not reach a generated solver's input buffer)."""
+    out = np.array(values, dtype=np.float64)
+    out.flags.writeable = False
+    return out
 
 
 def _shift_index(blocks: list[tuple[int, int, int]], n: int) -> np.ndarray:
@@ -337,8 +344,7 @@ class NLPProblem:
         self.N = s.horizon
         self.n_p = STATE_DIM + (self.N + 1) * ROW
         self._theta = ca.SX.sym("theta", N_THETA)
-        self.theta = scenario_parameters(s)
-        self.theta.flags.writeable = False  # replaced, never written in place (set_torque_bounds)
+        self.theta = _read_only(scenario_parameters(s))  # replaced by set_torque_bounds
         self._variables()
         self._predict_states()
         J = self._cost()
@@ -601,8 +607,7 @@ class NLPProblem:
         theta = self.theta.copy()
         theta[_TAU_MIN:_TAU_MIN + ACTION_DIM] = lo
         theta[_TAU_MAX:_TAU_MAX + ACTION_DIM] = hi
-        theta.flags.writeable = False
-        self.theta = theta
+        self.theta = _read_only(theta)
         n_tau = ACTION_DIM * self.N
         self.lbw = self.lbw.copy()
         self.ubw = self.ubw.copy()

@@ -28,7 +28,6 @@ printed with the ratio to ``single/daqp``.
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 import tempfile
 import time
@@ -124,18 +123,12 @@ def solver(problem_: dict, qp: str, structure: dict | None, max_iter: int,
 
 
 def compiled(function: ca.Function, directory: Path, name: str) -> codegen.GeneratedFunction:
-    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-    cg.add(function)
-    cg.generate(str(directory) + "/")
-    cdir = codegen.casadi_directory()
+    """``function`` as generated C (CasADi's DAQP call as generated, not hot-started), compiled
+    and loaded as the project's solvers are."""
+    source = codegen.generate_source(function, directory, name, hot_start=False)
     library = directory / f"{name}{codegen.LIB_SUFFIX}"
-    cmd = ["gcc", *codegen.CODEGEN_FLAGS, "-fPIC", "-shared", str(directory / f"{name}.c"),
-           f"-I{cdir / 'include'}", f"-L{cdir}", "-lhpipm", "-lblasfeo", "-ldaqp",
-           f"-Wl,-rpath,{cdir}", "-lm", "-o", str(library)]
-    subprocess.run(cmd, check=True, capture_output=True)
-    fn = codegen.GeneratedFunction(library, "S")
-    fn._name = name  # noqa: SLF001 - for the table
-    return fn
+    codegen.compile_library(source, library, libraries=("hpipm", "blasfeo", "daqp"))
+    return codegen.GeneratedFunction(library, function.name())
 
 
 def main(argv: list[str] | None = None) -> int:
