@@ -888,7 +888,8 @@ class NLPProblem:
             hessian += f" {HESSIAN_AUGMENTATION!r}"
         generated = s.solver.generate == "solver"
         # not in the artifact: the deadline; the hot start outside the generated solver
-        solver = dataclasses.replace(s.solver, deadline_s=None,
+        # nor the termination (a loop of the policy around the artifact)
+        solver = dataclasses.replace(s.solver, deadline_s=None, termination=None,
                                      hot_start=s.solver.hot_start and generated)
         flags = codegen.CODEGEN_FLAGS if generated else JIT_FLAGS
         hot = f"hot start {codegen.hot_start_signature()}" if solver.hot_start else "cold start"

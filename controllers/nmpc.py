@@ -42,6 +42,14 @@ with the slack the iterate itself plans). Otherwise its status is ``RTI_Not_Conv
 and the step does what SQP does: more SQP iterations from the iterate (up to SQP's limit), then
 the chain below.
 
+Stepped SQP (``termination="kkt"``, the body-row variants' default, ``controllers.solvers``): the
+SQP iterations run one per call of the one-iteration solver, and the step ends at the first
+iterate that passes that KKT test, on a zero step, at ``max_iter``, or with a deployment deadline
+once it has passed; an interrupted step falls through the chain below (its iterate is not a
+solution) and the next step iterates on from that iterate (the previous-plan fallback stays the
+last solution's plan). After a real-time iteration that is not a solution these are the SQP
+iterations that follow.
+
 Failure handling (never an exception, NaN or out-of-bounds action mid-episode), in this order
 (the chain of the variant's record, ``controllers.variants.Variant.fallbacks``):
 
@@ -170,6 +178,9 @@ class _Warm:
     lam_g: np.ndarray
     ref1: np.ndarray
     solved: bool = True  # False: the last iterate of a failed cold start (a guess, not a plan)
+    #: the last solution, shifted as ``w``, when ``w`` is the iterate of a stepped SQP stopped by
+    #: the deadline (the next step iterates on from ``w``; the previous-plan fallback is ``plan``)
+    plan: np.ndarray | None = None
 
 
 @dataclass
@@ -183,6 +194,7 @@ class _Result:
     iterations: int
     slack_max: float | None = None
     out_of_time: bool = False  # the solver stopped on its time limit, or a solve was skipped
+    interrupted: bool = False  # a stepped SQP stopped by the deadline (its iterate continues)
     finite: bool = False  # every output of the solver call is finite
 
 
@@ -223,7 +235,10 @@ class NMPCPolicy:
         #: solve (module doc, offset-free NMPC); zeros: the nominal controller.
         self.torque_offset = np.zeros(ACTION_DIM)
         self.obs_dim = obs_size("global", self.obs_horizon)
-        self.problem = NLPProblem(settings)
+        # a stepped SQP (termination "kkt") calls the one-iteration solver up to max_iter times
+        self._stepped = settings.solver.stepped
+        self.problem = NLPProblem(settings.replace(solver=settings.solver.one_iteration())
+                                  if self._stepped and settings.solver.name == "sqp" else settings)
         self._extra: dict[_Companion, NLPProblem] = {}  # IPOPT twins, SQP after RTI, fallback
         self._torque_bounds: tuple[np.ndarray, np.ndarray] | None = None  # per-call bounds
         self._memory: dict[int, dict[_Role, _Warm]] = {}
@@ -259,7 +274,8 @@ class NMPCPolicy:
 
         Overrides: ``horizon`` (<= the env's), ``Q``, ``R``, ``Q_T``, ``rho_base``, ``gamma``,
         ``lambda_lin`` (soft variants), ``shooting``, ``max_iter``, ``tol``, ``qpsol``,
-        ``convexify``, ``compiled`` (alias ``jit``), ``compiler``, ``deadline_s``.
+        ``convexify``, ``compiled`` (alias ``jit``), ``compiler``, ``generate``, ``hot_start``,
+        ``deadline_s``, ``termination``, ``realtime``.
         """
         base = env.unwrapped
         if getattr(base, "obs_frame", None) != "global":
@@ -456,7 +472,10 @@ class NMPCPolicy:
                     name="ipopt", compiled=main.compiled, compiler=main.compiler,
                     deadline_s=budget if math.isfinite(budget) else None))
             elif companion.solver != main.name:  # sqp after rti: sqp's own iteration limit
-                s = s.replace(solver=dataclasses.replace(main, name=companion.solver, max_iter=None))
+                s = s.replace(solver=main.one_iteration() if self._stepped else
+                              dataclasses.replace(main, name=companion.solver, max_iter=None))
+            elif self._stepped and main.name == "sqp":  # the fallback problem, stepped too
+                s = s.replace(solver=main.one_iteration())
             self._extra[companion] = prob = NLPProblem(s)
             if self._torque_bounds is not None:
                 prob.set_torque_bounds(*self._torque_bounds)
@@ -486,7 +505,11 @@ class NMPCPolicy:
             res.status = f"ipopt (cold start): {res.status}"
             return res, guess, None
         res = self._solve(prob, P, guess)
-        if not res.success and name == "rti" and res.finite:
+        if self._stepped:
+            # further SQP iterations, one per call, until the scaled KKT test passes
+            more = prob if name == "sqp" else self._extra_problem(_Companion(role, "sqp"))
+            res = self._iterate(more, P, res)
+        elif not res.success and name == "rti" and res.finite:
             # the iterate is not a solution: more (SQP) iterations from it, within the limit
             more = self._solve(self._extra_problem(_Companion(role, "sqp")), P,
                                (res.w, res.lam_w, res.lam_g))
@@ -512,6 +535,34 @@ class NMPCPolicy:
         retry.solve_time_s += res.solve_time_s
         retry.iterations += res.iterations
         return retry, guess, "ipopt"
+
+    def _iterate(self, prob: NLPProblem, P: np.ndarray, res: _Result) -> _Result:
+        """A stepped SQP (``termination="kkt"``): one-iteration calls of ``prob`` from the
+        iterate of ``res`` until an iterate passes the scaled KKT test, an iterate is not finite,
+        a call returns its own primal starting point (a zero step: sqpmethod's "search direction
+        too small", no progress to wait for), or the calls reach ``max_iter``; with a deployment
+        deadline also once it has passed (``out_of_time`` and ``interrupted``: the step ends at
+        most one iteration late, and the next step iterates on from this iterate,
+        :meth:`_keep_interrupted`)."""
+        limit = self.settings.solver.max_iter
+        total, calls = res.solve_time_s, 1
+        while not res.success and res.finite and calls < limit:
+            if math.isfinite(self._budget) and self._time_left() <= 0.0:
+                res.out_of_time = res.interrupted = True
+                res.status = f"{res.status}; deadline: no time for SQP iteration {calls + 1}"
+                break
+            assert res.w is not None and res.lam_w is not None and res.lam_g is not None
+            start = (res.w, res.lam_w, res.lam_g)
+            res = self._solve(prob, P, start)
+            total += res.solve_time_s
+            calls += 1
+            if not res.success and res.finite and np.array_equal(res.w, start[0]):
+                res.status = f"{res.status}; stalled after {calls} SQP iterations"
+                break
+        res.solve_time_s, res.iterations = total, calls
+        if not res.success and res.finite and calls >= limit:
+            res.status = f"{res.status}; {calls} SQP iterations"
+        return res
 
     def _hard_status(self, P: np.ndarray) -> str | None:
         """Pre-check of the hard corridor rows fixed by the measured state (i = 0 and 1)."""
@@ -568,8 +619,11 @@ class NMPCPolicy:
             return (res.w[:ACTION_DIM].copy(), policy_info(res.status, True, res.solve_time_s,
                                                            res.iterations, source, res.slack_max),
                     res.out_of_time)
-        if guess is not None and warm is not None:
-            self._keep_shifted(prob, guess, P, mem, _Role.MAIN)
+        plan = None if guess is None or warm is None else self._plan(prob, P, warm, guess)
+        if plan is not None and res.interrupted and res.finite:
+            self._keep_interrupted(prob, res, plan, P, mem, _Role.MAIN)
+        elif plan is not None:
+            self._keep_shifted(prob, guess, P, mem, _Role.MAIN, plan)
         elif guess is not None:
             self._keep_iterate(prob, res, P, mem, _Role.MAIN)
         # ---- fallback chain (documented in the module docstring)
@@ -591,11 +645,14 @@ class NMPCPolicy:
                     return (fres.w[:ACTION_DIM].copy(),
                             policy_info(res.status, False, elapsed, iters,
                                         Fallback.FALLBACK_VARIANT.value, fres.slack_max), late)
-                self._keep_shifted(fb, fguess, P, mem, _Role.FALLBACK)
-        if (Fallback.PREVIOUS_PLAN in spec.fallbacks and guess is not None and warm is not None
-                and warm.solved and np.all(np.isfinite(guess[0][:ACTION_DIM]))):
-            tau, source = guess[0][:ACTION_DIM].copy(), Fallback.PREVIOUS_PLAN.value
-            self._solutions[index] = guess[0].copy()
+                fwarm = mem.get(_Role.FALLBACK)
+                if fwarm is not None:
+                    self._keep_shifted(fb, fguess, P, mem, _Role.FALLBACK,
+                                       self._plan(fb, P, fwarm, fguess))
+        if (Fallback.PREVIOUS_PLAN in spec.fallbacks and plan is not None and warm is not None
+                and warm.solved and np.all(np.isfinite(plan[:ACTION_DIM]))):
+            tau, source = plan[:ACTION_DIM].copy(), Fallback.PREVIOUS_PLAN.value
+            self._solutions[index] = plan.copy()
         else:
             tau, source = P[2 * STATE_DIM:STATE_DIM + ROW].copy(), Fallback.FEEDFORWARD.value
             self._solutions.pop(index, None)
@@ -610,7 +667,18 @@ class NMPCPolicy:
         """Cold start, or the stored shifted solution moved into this solve's frame."""
         if warm is None:
             return prob.initial_guess(P), np.zeros(prob.n_w), np.zeros(prob.n_g)
-        x0 = warm.w
+        return NMPCPolicy._moved(prob, P, warm, warm.w), warm.lam_w, warm.lam_g
+
+    @staticmethod
+    def _plan(prob: NLPProblem, P: np.ndarray, warm: _Warm,
+              guess: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
+        """The previous plan in this solve's frame: the guess, or the stored plan when the guess
+        is an interrupted iterate."""
+        return guess[0] if warm.plan is None else NMPCPolicy._moved(prob, P, warm, warm.plan)
+
+    @staticmethod
+    def _moved(prob: NLPProblem, P: np.ndarray, warm: _Warm, x0: np.ndarray) -> np.ndarray:
+        """A stored decision vector (in the frame of ``warm.ref1``) moved into this solve's."""
         if prob.state_offset is not None:
             # Multiple shooting: the observation frame follows the robot; move the predicted
             # states by the offset of reference sample k+1 between the two frames.
@@ -620,7 +688,7 @@ class NMPCPolicy:
                 o = prob.state_offset
                 for j in range(3):
                     x0[o + j::STATE_DIM] -= delta[j]
-        return x0, warm.lam_w, warm.lam_g
+        return x0
 
     def _store(self, prob: NLPProblem, res: _Result, P: np.ndarray, mem: dict[_Role, _Warm],
                key: _Role, index: int | None) -> None:
@@ -633,12 +701,23 @@ class NMPCPolicy:
 
     @staticmethod
     def _keep_shifted(prob: NLPProblem, guess: tuple[np.ndarray, np.ndarray, np.ndarray],
-                      P: np.ndarray, mem: dict[_Role, _Warm], key: _Role) -> None:
-        """After a failure keep the previous plan, shifted once more, aligned in time."""
+                      P: np.ndarray, mem: dict[_Role, _Warm], key: _Role, plan: np.ndarray) -> None:
+        """After a failure keep the previous guess (and plan), shifted once more, aligned in time."""
         if key in mem:
             x0, lam_w, lam_g = guess
+            warm = mem[key]
             mem[key] = _Warm(x0[prob.shift_w], lam_w[prob.shift_w], lam_g[prob.shift_g],
-                             P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), mem[key].solved)
+                             P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), warm.solved,
+                             None if warm.plan is None else plan[prob.shift_w])
+
+    @staticmethod
+    def _keep_interrupted(prob: NLPProblem, res: _Result, plan: np.ndarray, P: np.ndarray,
+                          mem: dict[_Role, _Warm], key: _Role) -> None:
+        """A stepped SQP stopped by the deadline: the next step iterates on from its iterate
+        (shifted), the plan stays the previous one (shifted once more)."""
+        assert res.w is not None and res.lam_w is not None and res.lam_g is not None
+        mem[key] = _Warm(res.w[prob.shift_w], res.lam_w[prob.shift_w], res.lam_g[prob.shift_g],
+                         P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), True, plan[prob.shift_w])
 
     @staticmethod
     def _keep_iterate(prob: NLPProblem, res: _Result, P: np.ndarray, mem: dict[_Role, _Warm],

@@ -15,11 +15,11 @@ from corridor_env.params import RobotParams, is_integer
 #: Keyword overrides accepted by :func:`settings_from_env` / ``NMPCPolicy.from_env``.
 OVERRIDES = ("horizon", "Q", "R", "Q_T", "rho_base", "gamma", "lambda_lin", "shooting",
              "max_iter", "tol", "qpsol", "convexify", "compiled", "jit", "compiler", "generate", "hot_start",
-             "deadline_s", "realtime")
+             "deadline_s", "termination", "realtime")
 #: Overrides that go to :class:`~controllers.solvers.SolverOptions` (``jit`` is an alias of
 #: ``compiled``).
 _SOLVER_FIELDS = ("max_iter", "tol", "qpsol", "convexify", "compiled", "compiler", "generate", "hot_start",
-                  "deadline_s")
+                  "deadline_s", "termination")
 _PENALTY_FIELDS = ("rho_base", "gamma", "lambda_lin")
 #: Every variant's name (the records are :data:`controllers.variants.VARIANTS`).
 ALL_VARIANTS: tuple[str, ...] = tuple(VARIANTS)
@@ -38,7 +38,8 @@ class NMPCSettings:
         horizon: N_p.
         solver: solver name and options. ``deadline_s`` is a deployment setting (opt-in, wall
             clock from the call of ``predict``); without it every budget is an iteration limit,
-            so that evaluations do not depend on the machine's load.
+            so that evaluations do not depend on the machine's load. Its ``termination`` None is
+            replaced by the variant record's (:attr:`~controllers.variants.Variant.termination`).
         shooting: ``"single"`` (inputs and slacks are the decision variables, states
             eliminated; small dense QPs for sqpmethod/daqp) or ``"multiple"`` (predicted states
             too, the model as equality constraints; sparse QPs, suits qrqp). Both are NLPs of the
@@ -67,6 +68,11 @@ class NMPCSettings:
         object.__setattr__(self, "variant", get_variant(self.variant))
         if self.shooting is None:
             object.__setattr__(self, "shooting", self.variant.shooting)
+        if not isinstance(self.solver, SolverOptions):
+            raise ValueError(f"solver must be a SolverOptions, got {self.solver!r}")
+        if self.solver.termination is None:
+            object.__setattr__(self, "solver", dataclasses.replace(
+                self.solver, termination=self.variant.termination))
         if (self.penalty is None) == self.variant.has_slack:
             raise ValueError(f"penalty must be given exactly for a variant with slacks; "
                              f"variant {self.variant.name!r} got penalty={self.penalty!r}")

@@ -7,6 +7,17 @@ QP solver.
 ``rti``: the real-time iteration, one warm-started SQP iteration per step (full step, no line
 search). ``ipopt``: the paper's solver (MUMPS, 500 iterations, tolerance 1e-6).
 
+Termination of ``sqp`` (:data:`TERMINATIONS`, ``SolverOptions.termination``; None: the variant
+record's): ``"sqpmethod"`` lets ``sqpmethod`` iterate to its own test (``tol_pr``/``tol_du`` on the
+unscaled residuals); ``"kkt"`` has the policy run the same iterations (line search included) one
+per solver call and stop at the first iterate that passes the KKT test with IPOPT's scaling (the
+test every stalled solve is judged by), at ``max_iter``, on a zero step, or, with a deployment
+deadline, once the deadline has passed (then the previous plan is applied and the next step
+iterates on from the interrupted iterate, so a step ends at most one iteration after its
+deadline). The body-row variants use ``"kkt"``: their exact-penalty body slack puts multipliers of
+about 10^6 on active body rows, and sqpmethod's unscaled test then runs to a too-small step (4-7
+iterations) on steps whose first iterate already passes the scaled test.
+
 Deployment deadline (``deadline_s``, opt-in; ``realtime=True`` in ``NMPCPolicy.from_env`` takes
 the variant's, :data:`DEADLINE_FRACTION` x T_s = 20 ms at T_s = 50 ms for most variants): wall
 time from the call of ``predict``. Without it (the default, and always in evaluation) every budget
@@ -18,6 +29,7 @@ left (``controllers.nmpc``); ``sqpmethod`` has no time limit in CasADi 3.8 (iter
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass
@@ -29,6 +41,8 @@ SOLVERS: tuple[str, ...] = ("sqp", "rti", "ipopt")
 #: Transcriptions of the prediction: ``single`` (states eliminated) or ``multiple`` (states as
 #: decision variables, the model as equality rows).
 SHOOTING: tuple[str, ...] = ("single", "multiple")
+#: How ``sqp`` decides it has converged (module doc).
+TERMINATIONS: tuple[str, ...] = ("sqpmethod", "kkt")
 #: QP solvers for ``sqp``/``rti``, both bundled with CasADi: ``daqp`` (dual active set for dense
 #: QPs) and ``qrqp`` (sparse QR active set). ``auto``: daqp with single shooting, qrqp with
 #: multiple shooting.
@@ -81,6 +95,9 @@ class SolverOptions:
             gives CasADi's cold start. No effect on the uncompiled and ``"functions"`` paths.
         deadline_s: deployment deadline per step (wall s from the call of ``predict``); None or
             ``math.inf``: none (evaluation: iteration limits only).
+        termination: ``"sqpmethod"`` or ``"kkt"`` (:data:`TERMINATIONS`, module doc; applies to
+            ``sqp``, and to the SQP iterations after a real-time iteration that is not a
+            solution); None: the variant record's (``NMPCSettings``).
     """
 
     name: str = "sqp"
@@ -93,6 +110,7 @@ class SolverOptions:
     generate: str = "solver"
     hot_start: bool = True
     deadline_s: float | None = None
+    termination: str | None = None
 
     def __post_init__(self) -> None:
         if self.name not in SOLVERS:
@@ -118,6 +136,8 @@ class SolverOptions:
             raise ValueError(f"generate must be one of {GENERATE}, got {self.generate!r}")
         if self.qpsol not in QPSOLS:
             raise ValueError(f"qpsol must be one of {QPSOLS}, got {self.qpsol!r}")
+        if self.termination is not None and self.termination not in TERMINATIONS:
+            raise ValueError(f"termination must be one of {TERMINATIONS} or None, got {self.termination!r}")
         if self.deadline_s is not None and (not is_real(self.deadline_s) or math.isnan(self.deadline_s)
                                             or self.deadline_s <= 0):
             raise ValueError(f"deadline_s must be positive (math.inf: no budget) or None, "
@@ -127,6 +147,15 @@ class SolverOptions:
     def plugin(self) -> str:
         """The CasADi ``nlpsol`` plugin name."""
         return _PLUGINS[self.name]
+
+    @property
+    def stepped(self) -> bool:
+        """True when the policy runs the SQP iterations one per call (``termination="kkt"``)."""
+        return self.name != "ipopt" and self.termination == "kkt"
+
+    def one_iteration(self) -> SolverOptions:
+        """These options for the one-iteration ``sqp`` call that a stepped SQP repeats."""
+        return dataclasses.replace(self, name="sqp", max_iter=1)
 
     @property
     def budget_s(self) -> float:

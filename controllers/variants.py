@@ -18,7 +18,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 
-from controllers.solvers import DEADLINE_FRACTION, SHOOTING
+from controllers.solvers import DEADLINE_FRACTION, SHOOTING, TERMINATIONS
 from corridor_env.costs import SlackPenalty
 from corridor_env.params import is_integer, is_real
 
@@ -116,6 +116,10 @@ class Variant:
             each body row depends on its own predicted state only (in single shooting on every
             earlier input, which makes their derivatives too large to compile,
             ``controllers.nlp``).
+        termination: the default ``sqp`` termination (``"sqpmethod"`` or ``"kkt"``,
+            ``controllers.solvers``; the ``termination`` override replaces it). The body-row
+            variants stop on the scaled KKT test: their exact penalty's large multipliers keep
+            sqpmethod's unscaled test from ever passing on the steps where a body row is active.
         doc: one line for listings.
     """
 
@@ -129,6 +133,7 @@ class Variant:
     fallback_variant: str | None = None
     fallbacks: tuple[Fallback, ...] = _DEFAULT_CHAIN
     shooting: str = "single"
+    termination: str = "sqpmethod"
     doc: str = ""
 
     def __post_init__(self) -> None:
@@ -158,6 +163,8 @@ class Variant:
             raise ValueError(f"fallbacks must be Fallback members, got {self.fallbacks!r}")
         if self.shooting not in SHOOTING:
             raise ValueError(f"shooting must be one of {SHOOTING}, got {self.shooting!r}")
+        if self.termination not in TERMINATIONS:
+            raise ValueError(f"termination must be one of {TERMINATIONS}, got {self.termination!r}")
         if (self.fallback_variant is None) == (Fallback.FALLBACK_VARIANT in self.fallbacks):
             raise ValueError("fallback_variant must be given exactly when the chain has "
                              "Fallback.FALLBACK_VARIANT")
@@ -193,12 +200,12 @@ _RECORDS = (
     Variant("improved", CentreRows.SOFT, penalty="improved", paper=True,
             doc="soft corridor, linear + quadratic + cubic penalty [2.11-2.13]"),
     Variant("footprint", CentreRows.NONE, body=BodyRows(edge_points=0, margin=None),
-            penalty="improved", deadline_fraction=None, shooting="multiple",
+            penalty="improved", deadline_fraction=None, shooting="multiple", termination="kkt",
             doc="body corners against W_aisle/2 - d_margin + S_i in place of the centre corridor"),
     Variant("improved_footprint", CentreRows.SOFT,
             body=BodyRows(edge_points=BODY_EDGE_POINTS, margin=BODY_MARGIN, own_slack=True,
                          lambda_lin=BODY_LAMBDA_LIN),
-            penalty="improved", shooting="multiple",
+            penalty="improved", shooting="multiple", termination="kkt",
             doc="improved centre corridor and body rows against the walls (exact penalty)"),
 )
 

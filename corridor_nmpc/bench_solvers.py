@@ -73,6 +73,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "compiled": {"solver": "sqp", "compiled": True},
     # the generated solver with CasADi's cold-started DAQP (the hot start's side-by-side reference)
     "compiled_cold": {"solver": "sqp", "compiled": True, "hot_start": False},
+    # the generated solver iterating to sqpmethod's own test (the body-row variants' previous
+    # default; for the paper's variants the same as compiled)
+    "compiled_sqpmethod": {"solver": "sqp", "compiled": True, "termination": "sqpmethod"},
     "functions": {"solver": "sqp", "compiled": True, "generate": "functions"},
     "rti": {"solver": "rti", "compiled": True},
     "ipopt": {"solver": "ipopt", "compiled": False},
@@ -98,6 +101,7 @@ class Run:
 
     cpu: list[float] = field(default_factory=list)
     wall: list[float] = field(default_factory=list)
+    warm_wall: list[float] = field(default_factory=list)  # the steps that are not cold starts
     retries: int = 0
     cold: int = 0
     cold_ipopt_ok: int = 0
@@ -118,6 +122,7 @@ class Run:
             "cpu_max_ms": float(cpu.max()),
             "wall_median_ms": float(np.median(wall)), "wall_p99_ms": float(np.percentile(wall, 99)),
             "wall_max_ms": float(wall.max()),
+            "warm_wall_max_ms": 1e3 * max(self.warm_wall, default=0.0),
             "retries": self.retries, "retry_pct": 100.0 * self.retries / warm,
             "cold_starts": self.cold, "deadline_missed": self.missed,
             "deadline_missed_pct": 100.0 * self.missed / n, "failed_steps": self.failed,
@@ -147,6 +152,7 @@ def run_loops(env: gym.Env, pol: NMPCPolicy, episodes: list[dict[str, Any]], run
                 run.cold_ipopt_ok += bool(info["success"])
             else:
                 run.retries += "; ipopt: " in status
+                run.warm_wall.append(run.wall[-1])
             run.missed += bool(info["deadline_missed"])
             run.failed += not info["success"]
             obs, _, term, trunc, step_info = env.step(action)
@@ -326,10 +332,12 @@ def to_markdown(result: dict[str, Any]) -> str:
     if result.get("campaigns"):
         lines += ["", f"## Campaigns, default configuration ({DEFAULT})", "",
                   "Failed: steps not solved (their action is a fallback's; with a deadline an "
-                  "IPOPT retry only starts while time is left).", "",
+                  "IPOPT retry only starts while time is left). Warm wall max: the slowest step "
+                  "that is not a cold start (a cold start computes the first plan, before the "
+                  "robot moves, without a time limit).", "",
                   "| variant | campaign | steps | retry % | failed % | deadline missed % | "
                   "CPU > budget % | wall > budget % | CPU median | CPU p99 | CPU max | wall max | "
-                  "budget ms |", "|" + "---|" * 13]
+                  "warm wall max | budget ms |", "|" + "---|" * 14]
         for variant, by_c in result["campaigns"].items():
             for campaign, r in by_c.items():
                 lines.append(
@@ -338,7 +346,7 @@ def to_markdown(result: dict[str, Any]) -> str:
                     f"{r['deadline_missed_pct']:.2f} | {r['cpu_over_budget_pct']:.2f} | "
                     f"{r['wall_over_budget_pct']:.2f} | {r['cpu_median_ms']:.3f} | "
                     f"{r['cpu_p99_ms']:.3f} | {r['cpu_max_ms']:.2f} | {r['wall_max_ms']:.2f} | "
-                    f"{r['budget_ms']:.0f} |")
+                    f"{r.get('warm_wall_max_ms', float('nan')):.2f} | {r['budget_ms']:.0f} |")
     fat = result["fatrop"]
     lines += ["", "## fatrop", "",
               f"Available in CasADi: {fat['available_in_casadi']}; benchmarked: "

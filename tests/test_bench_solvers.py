@@ -55,3 +55,34 @@ def test_scenarios_of_the_per_configuration_part(tmp_path, monkeypatch):
         with pytest.raises(SystemExit) as exc:
             main(["--variants", "standard", "--configs", "sqp", *bad, "--out", str(out)])
         assert exc.value.code == 2
+
+
+def test_warm_wall_max_leaves_out_the_cold_starts(tmp_path, monkeypatch):
+    """The campaigns' worst warm step: the cold starts (IPOPT, before the robot moves) apart."""
+    import gymnasium as gym
+
+    import corridor_env  # noqa: F401
+    from controllers import NMPCPolicy
+
+    env = gym.make("CorridorTracking-v0", scenario="recovery_line", n_samples=4)
+    pol = NMPCPolicy.from_env(env, variant="standard", horizon=4, compiled=False)
+    run = bench_solvers.Run()
+    bench_solvers.run_loops(env, pol, [{"seed": 0}, {"seed": 1}], run)
+    steps = len(run.e_lat[0])  # an episode of n_samples = 4 takes 3 steps
+    assert run.cold == 2 and len(run.wall) == 2 * steps and len(run.warm_wall) == 2 * (steps - 1)
+    summary = run.summary(0.02)
+    assert summary["warm_wall_max_ms"] == pytest.approx(1e3 * max(run.warm_wall))
+    assert summary["warm_wall_max_ms"] <= summary["wall_max_ms"]
+    # the campaign table reports it (a tiny campaign; "compiled" on the uncompiled functions)
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))
+    monkeypatch.setitem(bench_solvers.CONFIGS, "compiled", {"solver": "sqp", "compiled": False})
+    out = tmp_path / "bench"
+    assert main(["--variants", "standard", "--configs", "sqp", "--scenarios", "nominal_line",
+                 "--n-samples", "3", "--campaign-steps", "6", "--episode-steps", "2", "--no-progress",
+                 "--out", str(out)]) == 0
+    rows = json.loads((out / "bench_solvers.json").read_text())["campaigns"]["standard"]
+    md = (out / "bench_solvers.md").read_text()
+    assert "| warm wall max |" in md
+    for campaign, r in rows.items():
+        assert r["warm_wall_max_ms"] <= r["wall_max_ms"]
+        assert f"| {campaign} |" in md and f"| {r['warm_wall_max_ms']:.2f} | 20 |" in md

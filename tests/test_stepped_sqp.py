@@ -1,0 +1,159 @@
+"""The stepped SQP (``termination="kkt"``): SQP iterations one per call, stopped by the scaled KKT
+test; the body-row variants' default."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from test_codegen import needs_cc, shared_cache  # noqa: F401 - the compiled tests' one cache
+
+import corridor_env  # noqa: F401
+from controllers import NMPCPolicy
+from controllers.nlp import CACHE_ENV, NLPProblem
+from controllers.nmpc_settings import settings_from_env
+from controllers.solvers import TERMINATIONS, SolverOptions
+from controllers.variants import VARIANTS, Variant
+
+HORIZON = 6
+BODY = {"variant": "improved_footprint", "horizon": HORIZON, "compiled": False}
+
+
+def make_env(scenario: str = "hardware_circle", **kw):
+    return gym.make("CorridorTracking-v0", scenario=scenario, **kw)
+
+
+def test_records_and_overrides_choose_the_termination():
+    assert TERMINATIONS == ("sqpmethod", "kkt")
+    for name, spec in VARIANTS.items():
+        assert spec.termination == ("kkt" if spec.body is not None else "sqpmethod"), name
+    env = make_env()
+    assert settings_from_env(env, "improved").solver.termination == "sqpmethod"
+    assert settings_from_env(env, "improved_footprint").solver.termination == "kkt"
+    options = settings_from_env(env, "improved_footprint", termination="sqpmethod").solver
+    assert options.termination == "sqpmethod"
+    assert settings_from_env(env, "improved", termination="kkt").solver.stepped
+    assert not settings_from_env(env, "improved", solver="ipopt", termination="kkt").solver.stepped
+    for bad in ("scaled", 1, ""):
+        with pytest.raises(ValueError, match="termination"):
+            SolverOptions(termination=bad)
+        with pytest.raises(ValueError, match="termination"):
+            settings_from_env(env, "improved", termination=bad)
+        with pytest.raises(ValueError, match="termination"):
+            Variant("x", VARIANTS["improved"].centre, penalty="improved", termination=bad)
+
+
+@needs_cc
+def test_the_artifact_does_not_depend_on_the_termination(shared_cache, monkeypatch):  # noqa: F811
+    """The loop is the policy's: both terminations of one solver use the same compiled artifact."""
+    monkeypatch.setenv(CACHE_ENV, str(shared_cache))
+    env = make_env()
+    kw = {"horizon": 4, "compiled": True, "max_iter": 1}
+    a = NLPProblem(settings_from_env(env, "standard", **kw))
+    b = NLPProblem(settings_from_env(env, "standard", termination="kkt", **kw))
+    assert a.compiled and a.cache_file is not None and a.cache_file == b.cache_file and not b.built
+
+
+def _episode(pol, steps: int, scenario: str = "hardware_circle"):
+    env = make_env(scenario)
+    obs, _ = env.reset(seed=0)
+    infos, actions, e_lat = [], [], []
+    for _ in range(steps):
+        action, _ = pol.predict(obs)
+        infos.append(dict(pol.last_info))
+        actions.append(action)
+        obs, _, _, _, info = env.step(action)
+        e_lat.append(info["e_lat"])
+    return np.array(actions), infos, np.array(e_lat)
+
+
+def test_stepped_sqp_stops_at_the_first_iterate_that_passes_the_scaled_test():
+    """hardware_circle starts with the body through the outer wall, so body rows are active with
+    multipliers near the exact penalty's 1e6: sqpmethod's unscaled test runs 4-7 iterations per
+    step, the stepped SQP stops as soon as the scaled KKT test passes (1-3), every step solved.
+    That test scales the objective by 100 / |grad J|_inf (IPOPT's scaling), and the body slack's
+    linear weight makes |grad J|_inf 1e6: the torques it accepts differ from sqpmethod's by up to
+    0.4 N m (of 5), the closed loop's e_lat by less than 1 mm over these 1.5 s."""
+    env = make_env()
+    stepped = NMPCPolicy.from_env(env, **BODY)
+    plain = NMPCPolicy.from_env(env, termination="sqpmethod", **BODY)
+    assert stepped.problem.settings.solver.max_iter == 1 and stepped.settings.solver.max_iter == 50
+    a_s, i_s, e_s = _episode(stepped, 30)
+    a_p, i_p, e_p = _episode(plain, 30)
+    assert all(i["success"] and i["fallback_source"] is None for i in i_s[1:] + i_p[1:])
+    it_s = [i["iterations"] for i in i_s[1:]]
+    it_p = [i["iterations"] for i in i_p[1:]]
+    assert min(it_s) >= 1 and max(it_s) <= 3 and min(it_p) >= 4  # the point of the stepped SQP
+    assert all(i["status"].startswith("Solve_Succeeded (scaled KKT") for i in i_s[1:])
+    limit = env.unwrapped.params.torque_limit
+    np.testing.assert_allclose(a_s * limit, a_p * limit, rtol=0, atol=0.5)
+    np.testing.assert_allclose(e_s, e_p, rtol=0, atol=1e-3)
+
+
+def _force_not_converged(monkeypatch, pol):
+    """From now on the main problem's iterates never pass the KKT test."""
+    monkeypatch.setattr(pol.problem, "kkt_status", lambda *a, **k: (False, "forced"))
+
+
+def test_stepped_sqp_stops_at_max_iter_or_on_a_zero_step_then_retries(monkeypatch):
+    env = make_env()
+    pol = NMPCPolicy.from_env(env, max_iter=4, **BODY)
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):
+        obs, *_ = env.step(pol.predict(obs)[0])
+    _force_not_converged(monkeypatch, pol)
+    action, _ = pol.predict(obs)
+    info = pol.last_info
+    assert "4 SQP iterations" in info["status"] or "stalled after" in info["status"]
+    # the chain goes on: the IPOPT retry solves the step
+    assert info["success"] and info["fallback_source"] == "ipopt" and np.all(np.abs(action) <= 1)
+    if "4 SQP iterations" in info["status"]:
+        assert info["iterations"] >= 4
+
+
+def test_stepped_sqp_stops_iterating_at_the_deployment_deadline(monkeypatch):
+    """With a deadline the loop stops once it has passed: the step is flagged, the retry is
+    skipped, the shifted previous plan is applied, and the next step iterates on from the
+    interrupted iterate (its warm start), with the plan kept for the fallback."""
+    env = make_env()
+    limit = env.unwrapped.params.torque_limit
+    pol = NMPCPolicy.from_env(env, deadline_s=0.02, **BODY)
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):
+        obs, *_ = env.step(pol.predict(obs)[0])
+    plan = pol.predicted_inputs()
+    _force_not_converged(monkeypatch, pol)
+    monkeypatch.setattr(pol, "_time_left", lambda: 0.0)
+    action, _ = pol.predict(obs)
+    info = pol.last_info
+    assert "deadline: no time for SQP iteration 2" in info["status"]
+    assert info["iterations"] == 1 and info["deadline_missed"] is True and not info["success"]
+    assert info["fallback_source"] == "previous_plan" and np.all(np.abs(action) <= 1)
+    np.testing.assert_allclose(action * limit, plan[1], rtol=0, atol=limit * 1e-7)  # float32 action
+    warm = next(iter(pol._memory[0].values()))
+    assert warm.plan is not None and not np.array_equal(warm.w[:2], warm.plan[:2])
+    np.testing.assert_array_equal(warm.plan[:2 * (HORIZON - 2)], plan[2:].ravel())
+    # the next step (converging again) starts from the iterate and stores a plain solution
+    monkeypatch.undo()
+    obs, *_ = env.step(action)
+    pol.predict(obs)
+    assert pol.last_info["success"] and next(iter(pol._memory[0].values())).plan is None
+    # without a deadline time decides nothing: the same forced step iterates on
+    free = NMPCPolicy.from_env(env, max_iter=3, **BODY)
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):
+        obs, *_ = env.step(free.predict(obs)[0])
+    _force_not_converged(monkeypatch, free)
+    monkeypatch.setattr(free, "_time_left", lambda: 0.0)
+    free.predict(obs)
+    assert "deadline" not in free.last_info["status"] and free.last_info["deadline_missed"] is False
+
+
+def test_rti_of_a_stepped_variant_continues_with_stepped_sqp_iterations():
+    env = make_env()
+    pol = NMPCPolicy.from_env(env, solver="rti", **BODY)
+    extra = [c for c in pol._extra if c.solver == "sqp"]
+    assert len(extra) == 1 and pol._extra[extra[0]].settings.solver.max_iter == 1
+    _, infos, _ = _episode(pol, 30)
+    assert all(i["success"] for i in infos[1:])
+    assert any(i["iterations"] > 1 for i in infos[1:])  # some steps needed more than the RTI
