@@ -27,7 +27,8 @@ Evaluation is deterministic: without a deployment deadline (the default) every b
 iteration limit, so the same seed gives bitwise the same closed loop on a quiet or a loaded
 machine. Deployment deadline (opt-in): ``deadline_s`` seconds of WALL time counted from the call
 of ``predict`` (``realtime=True`` takes the variant record's, 0.4 T_s = 20 ms for most variants).
-SQP is bounded by its iteration limit (sqpmethod has no time limit); with a deadline the IPOPT
+sqpmethod is bounded by its iteration limit (it has no time limit), a stepped SQP (below) also
+stops its iterations once the deadline has passed; with a deadline the IPOPT
 retry runs under ``max_wall_time = 0.75 * deadline_s`` and only starts while that much of the
 deadline is left. ``last_info["deadline_missed"]`` says when a solver stopped on its time limit, a
 retry or fallback solve was skipped for lack of time, or the wall time of the step exceeded the
@@ -178,9 +179,10 @@ class _Warm:
     lam_g: np.ndarray
     ref1: np.ndarray
     solved: bool = True  # False: the last iterate of a failed cold start (a guess, not a plan)
-    #: the last solution, shifted as ``w``, when ``w`` is the iterate of a stepped SQP stopped by
-    #: the deadline (the next step iterates on from ``w``; the previous-plan fallback is ``plan``)
-    plan: np.ndarray | None = None
+    #: the last solution (primal, dual), shifted as ``w``, when ``w`` is the iterate of a stepped
+    #: SQP stopped by the deadline: the next step iterates on from ``w``, the previous-plan
+    #: fallback is ``plan[0]``, and a failure that is not an interruption restarts from ``plan``
+    plan: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 @dataclass
@@ -236,7 +238,10 @@ class NMPCPolicy:
         self.torque_offset = np.zeros(ACTION_DIM)
         self.obs_dim = obs_size("global", self.obs_horizon)
         # a stepped SQP (termination "kkt") calls the one-iteration solver up to max_iter times
+        # (after a real-time iteration: SQP's own limit)
         self._stepped = settings.solver.stepped
+        self._step_limit = (settings.solver.max_iter if settings.solver.name == "sqp"
+                            else SolverOptions(name="sqp").max_iter)
         self.problem = NLPProblem(settings.replace(solver=settings.solver.one_iteration())
                                   if self._stepped and settings.solver.name == "sqp" else settings)
         self._extra: dict[_Companion, NLPProblem] = {}  # IPOPT twins, SQP after RTI, fallback
@@ -456,8 +461,9 @@ class NMPCPolicy:
         problem (:attr:`~controllers.variants.Variant.fallback_variant` with
         ``fallback_penalty``), solved by IPOPT (cold starts, retries; under ``max_wall_time =
         RETRY_SHARE * deadline_s`` when ``time_limited``, deployment only), by SQP (after a real-
-        time iteration that is not a solution) or by the policy's own solver. They share the
-        main solver's compilation settings."""
+        time iteration that is not a solution: the one-iteration SQP of a stepped variant) or by
+        the policy's own solver (one-iteration when stepped). They share the main solver's
+        compilation settings and its ``termination``."""
         if companion not in self._extra:
             s = self.settings
             if companion.role is _Role.FALLBACK:
@@ -508,7 +514,10 @@ class NMPCPolicy:
         if self._stepped:
             # further SQP iterations, one per call, until the scaled KKT test passes
             more = prob if name == "sqp" else self._extra_problem(_Companion(role, "sqp"))
+            first = res.status
             res = self._iterate(more, P, res)
+            if name == "rti" and res.iterations > 1:  # the real-time iteration's verdict first
+                res.status = f"{first}; sqp: {res.status}"
         elif not res.success and name == "rti" and res.finite:
             # the iterate is not a solution: more (SQP) iterations from it, within the limit
             more = self._solve(self._extra_problem(_Companion(role, "sqp")), P,
@@ -541,10 +550,11 @@ class NMPCPolicy:
         iterate of ``res`` until an iterate passes the scaled KKT test, an iterate is not finite,
         a call returns its own primal starting point (a zero step: sqpmethod's "search direction
         too small", no progress to wait for), or the calls reach ``max_iter``; with a deployment
-        deadline also once it has passed (``out_of_time`` and ``interrupted``: the step ends at
-        most one iteration late, and the next step iterates on from this iterate,
-        :meth:`_keep_interrupted`)."""
-        limit = self.settings.solver.max_iter
+        deadline also once it has passed, tested before each further call (``out_of_time`` and
+        ``interrupted``: each further call starts before the deadline, so the step ends at most
+        one call after it; the first call always runs; the next step iterates on from this
+        iterate, :meth:`_keep_interrupted`, for the main problem only)."""
+        limit = self._step_limit
         total, calls = res.solve_time_s, 1
         while not res.success and res.finite and calls < limit:
             if math.isfinite(self._budget) and self._time_left() <= 0.0:
@@ -557,11 +567,12 @@ class NMPCPolicy:
             total += res.solve_time_s
             calls += 1
             if not res.success and res.finite and np.array_equal(res.w, start[0]):
-                res.status = f"{res.status}; stalled after {calls} SQP iterations"
+                res.status = f"{res.status}; zero step after {calls} iterations"
                 break
+        else:
+            if not res.success and res.finite:
+                res.status = f"{res.status}; iteration limit reached ({calls})"
         res.solve_time_s, res.iterations = total, calls
-        if not res.success and res.finite and calls >= limit:
-            res.status = f"{res.status}; {calls} SQP iterations"
         return res
 
     def _hard_status(self, P: np.ndarray) -> str | None:
@@ -623,7 +634,7 @@ class NMPCPolicy:
         if plan is not None and res.interrupted and res.finite:
             self._keep_interrupted(prob, res, plan, P, mem, _Role.MAIN)
         elif plan is not None:
-            self._keep_shifted(prob, guess, P, mem, _Role.MAIN, plan)
+            self._keep_shifted(prob, plan, P, mem, _Role.MAIN)
         elif guess is not None:
             self._keep_iterate(prob, res, P, mem, _Role.MAIN)
         # ---- fallback chain (documented in the module docstring)
@@ -647,12 +658,11 @@ class NMPCPolicy:
                                         Fallback.FALLBACK_VARIANT.value, fres.slack_max), late)
                 fwarm = mem.get(_Role.FALLBACK)
                 if fwarm is not None:
-                    self._keep_shifted(fb, fguess, P, mem, _Role.FALLBACK,
-                                       self._plan(fb, P, fwarm, fguess))
+                    self._keep_shifted(fb, self._plan(fb, P, fwarm, fguess), P, mem, _Role.FALLBACK)
         if (Fallback.PREVIOUS_PLAN in spec.fallbacks and plan is not None and warm is not None
-                and warm.solved and np.all(np.isfinite(plan[:ACTION_DIM]))):
-            tau, source = plan[:ACTION_DIM].copy(), Fallback.PREVIOUS_PLAN.value
-            self._solutions[index] = plan.copy()
+                and warm.solved and np.all(np.isfinite(plan[0][:ACTION_DIM]))):
+            tau, source = plan[0][:ACTION_DIM].copy(), Fallback.PREVIOUS_PLAN.value
+            self._solutions[index] = plan[0].copy()
         else:
             tau, source = P[2 * STATE_DIM:STATE_DIM + ROW].copy(), Fallback.FEEDFORWARD.value
             self._solutions.pop(index, None)
@@ -671,10 +681,13 @@ class NMPCPolicy:
 
     @staticmethod
     def _plan(prob: NLPProblem, P: np.ndarray, warm: _Warm,
-              guess: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
-        """The previous plan in this solve's frame: the guess, or the stored plan when the guess
-        is an interrupted iterate."""
-        return guess[0] if warm.plan is None else NMPCPolicy._moved(prob, P, warm, warm.plan)
+              guess: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The previous plan (primal, dual) in this solve's frame: the guess, or the stored plan
+        when the guess is an interrupted iterate."""
+        if warm.plan is None:
+            return guess
+        w, lam_w, lam_g = warm.plan
+        return NMPCPolicy._moved(prob, P, warm, w), lam_w, lam_g
 
     @staticmethod
     def _moved(prob: NLPProblem, P: np.ndarray, warm: _Warm, x0: np.ndarray) -> np.ndarray:
@@ -700,24 +713,30 @@ class NMPCPolicy:
             self._solutions[index] = res.w
 
     @staticmethod
-    def _keep_shifted(prob: NLPProblem, guess: tuple[np.ndarray, np.ndarray, np.ndarray],
-                      P: np.ndarray, mem: dict[_Role, _Warm], key: _Role, plan: np.ndarray) -> None:
-        """After a failure keep the previous guess (and plan), shifted once more, aligned in time."""
-        if key in mem:
-            x0, lam_w, lam_g = guess
-            warm = mem[key]
-            mem[key] = _Warm(x0[prob.shift_w], lam_w[prob.shift_w], lam_g[prob.shift_g],
-                             P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), warm.solved,
-                             None if warm.plan is None else plan[prob.shift_w])
+    def _shifted(prob: NLPProblem, x: tuple[np.ndarray, np.ndarray, np.ndarray]
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A primal-dual triple shifted one step along the time axis."""
+        return x[0][prob.shift_w], x[1][prob.shift_w], x[2][prob.shift_g]
 
     @staticmethod
-    def _keep_interrupted(prob: NLPProblem, res: _Result, plan: np.ndarray, P: np.ndarray,
+    def _keep_shifted(prob: NLPProblem, plan: tuple[np.ndarray, np.ndarray, np.ndarray],
+                      P: np.ndarray, mem: dict[_Role, _Warm], key: _Role) -> None:
+        """After a failure keep the previous plan, shifted once more, aligned in time (after an
+        interrupted step: the plan, not the interrupted iterate, which did not converge)."""
+        if key in mem:
+            mem[key] = _Warm(*NMPCPolicy._shifted(prob, plan),
+                             P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), mem[key].solved)
+
+    @staticmethod
+    def _keep_interrupted(prob: NLPProblem, res: _Result,
+                          plan: tuple[np.ndarray, np.ndarray, np.ndarray], P: np.ndarray,
                           mem: dict[_Role, _Warm], key: _Role) -> None:
         """A stepped SQP stopped by the deadline: the next step iterates on from its iterate
         (shifted), the plan stays the previous one (shifted once more)."""
         assert res.w is not None and res.lam_w is not None and res.lam_g is not None
-        mem[key] = _Warm(res.w[prob.shift_w], res.lam_w[prob.shift_w], res.lam_g[prob.shift_g],
-                         P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), True, plan[prob.shift_w])
+        mem[key] = _Warm(*NMPCPolicy._shifted(prob, (res.w, res.lam_w, res.lam_g)),
+                         P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), True,
+                         NMPCPolicy._shifted(prob, plan))
 
     @staticmethod
     def _keep_iterate(prob: NLPProblem, res: _Result, P: np.ndarray, mem: dict[_Role, _Warm],

@@ -9,14 +9,16 @@ search). ``ipopt``: the paper's solver (MUMPS, 500 iterations, tolerance 1e-6).
 
 Termination of ``sqp`` (:data:`TERMINATIONS`, ``SolverOptions.termination``; None: the variant
 record's): ``"sqpmethod"`` lets ``sqpmethod`` iterate to its own test (``tol_pr``/``tol_du`` on the
-unscaled residuals); ``"kkt"`` has the policy run the same iterations (line search included) one
-per solver call and stop at the first iterate that passes the KKT test with IPOPT's scaling (the
-test every stalled solve is judged by), at ``max_iter``, on a zero step, or, with a deployment
-deadline, once the deadline has passed (then the previous plan is applied and the next step
-iterates on from the interrupted iterate, so a step ends at most one iteration after its
-deadline). The body-row variants use ``"kkt"``: their exact-penalty body slack puts multipliers of
-about 10^6 on active body rows, and sqpmethod's unscaled test then runs to a too-small step (4-7
-iterations) on steps whose first iterate already passes the scaled test.
+unscaled residuals); ``"kkt"`` has the policy call one sqpmethod iteration at a time (its line
+search included; the merit function's state starts afresh in each call, so the iterates are not
+exactly sqpmethod's) and stop at the first iterate that passes the KKT test with IPOPT's scaling
+(the test every stalled solve is judged by), at ``max_iter``, on a zero step, or, with a
+deployment deadline, once the deadline has passed (then the previous plan is applied and the next
+step iterates on from the interrupted iterate; every further call starts before the deadline, so
+a step ends at most one call after it). IPOPT ignores ``termination``. The body-row variants use
+``"kkt"``: their exact-penalty body slack puts multipliers of about 10^6 on active body rows, and
+sqpmethod's unscaled test then runs to a too-small step (4-7 iterations) on steps where one to
+three iterations pass the scaled test.
 
 Deployment deadline (``deadline_s``, opt-in; ``realtime=True`` in ``NMPCPolicy.from_env`` takes
 the variant's, :data:`DEADLINE_FRACTION` x T_s = 20 ms at T_s = 50 ms for most variants): wall
@@ -97,7 +99,8 @@ class SolverOptions:
             ``math.inf``: none (evaluation: iteration limits only).
         termination: ``"sqpmethod"`` or ``"kkt"`` (:data:`TERMINATIONS`, module doc; applies to
             ``sqp``, and to the SQP iterations after a real-time iteration that is not a
-            solution); None: the variant record's (``NMPCSettings``).
+            solution; IPOPT ignores it); None: the variant record's (``NMPCSettings``; a
+            variant's fallback problem keeps the main problem's).
     """
 
     name: str = "sqp"

@@ -81,7 +81,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "ipopt": {"solver": "ipopt", "compiled": False},
 }
 #: The configurations run by default (``sqp_single`` only on request: for the paper's variants it
-#: is ``sqp``; ``compiled_cold`` only on request).
+#: is ``sqp``; ``compiled_cold`` and ``compiled_sqpmethod`` only on request).
 DEFAULT_CONFIGS = ("sqp", "compiled", "functions", "rti", "ipopt")
 DEFAULT = "compiled"
 REFERENCE = "ipopt"

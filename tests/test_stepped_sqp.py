@@ -6,7 +6,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from test_codegen import needs_cc, shared_cache  # noqa: F401 - the compiled tests' one cache
+from test_codegen import needs_cc, shared_cache  # noqa: F401 - a cache for this module's compiled test
 
 import corridor_env  # noqa: F401
 from controllers import NMPCPolicy
@@ -95,32 +95,60 @@ def _force_not_converged(monkeypatch, pol):
     monkeypatch.setattr(pol.problem, "kkt_status", lambda *a, **k: (False, "forced"))
 
 
-def test_stepped_sqp_stops_at_max_iter_or_on_a_zero_step_then_retries(monkeypatch):
+def _warm_policy(monkeypatch, **kw):
+    """A stepped policy three steps into hardware_circle, and the observation of the next step."""
     env = make_env()
-    pol = NMPCPolicy.from_env(env, max_iter=4, **BODY)
+    pol = NMPCPolicy.from_env(env, **BODY, **kw)
     obs, _ = env.reset(seed=0)
     for _ in range(3):
         obs, *_ = env.step(pol.predict(obs)[0])
+    return env, pol, obs
+
+
+def test_stepped_sqp_stops_at_max_iter_then_retries(monkeypatch):
+    env, pol, obs = _warm_policy(monkeypatch, max_iter=4)
+    calls = []
+    solve = pol._solve
+    monkeypatch.setattr(pol, "_solve", lambda *a: calls.append(a[0]) or solve(*a))
     _force_not_converged(monkeypatch, pol)
     action, _ = pol.predict(obs)
     info = pol.last_info
-    assert "4 SQP iterations" in info["status"] or "stalled after" in info["status"]
+    main = [c for c in calls if c is pol.problem]
+    if "zero step" not in info["status"]:
+        assert len(main) == 4 and "iteration limit reached (4)" in info["status"]
     # the chain goes on: the IPOPT retry solves the step
     assert info["success"] and info["fallback_source"] == "ipopt" and np.all(np.abs(action) <= 1)
-    if "4 SQP iterations" in info["status"]:
-        assert info["iterations"] >= 4
+    assert len(calls) == len(main) + 1 and "; ipopt: " in info["status"]
+
+
+def test_stepped_sqp_stops_on_a_zero_step(monkeypatch):
+    """A call that returns its own starting point ends the iterations (the next would too)."""
+    env, pol, obs = _warm_policy(monkeypatch)
+    solve = pol._solve
+    calls = []
+
+    def stuck(prob, P, guess):
+        res = solve(prob, P, guess)
+        calls.append(prob)
+        if prob is pol.problem and len(calls) > 1:  # from the second call on: no step
+            res.w, res.success = guess[0].copy(), False
+        return res
+
+    monkeypatch.setattr(pol, "_solve", stuck)
+    _force_not_converged(monkeypatch, pol)
+    pol.predict(obs)
+    info = pol.last_info
+    assert "zero step after 2 iterations" in info["status"]
+    assert [c is pol.problem for c in calls] == [True, True, False]  # two calls, then IPOPT
 
 
 def test_stepped_sqp_stops_iterating_at_the_deployment_deadline(monkeypatch):
     """With a deadline the loop stops once it has passed: the step is flagged, the retry is
     skipped, the shifted previous plan is applied, and the next step iterates on from the
     interrupted iterate (its warm start), with the plan kept for the fallback."""
-    env = make_env()
+    # a deadline no step of this test reaches: only the patched _time_left runs out
+    env, pol, obs = _warm_policy(monkeypatch, deadline_s=60.0)
     limit = env.unwrapped.params.torque_limit
-    pol = NMPCPolicy.from_env(env, deadline_s=0.02, **BODY)
-    obs, _ = env.reset(seed=0)
-    for _ in range(3):
-        obs, *_ = env.step(pol.predict(obs)[0])
     plan = pol.predicted_inputs()
     _force_not_converged(monkeypatch, pol)
     monkeypatch.setattr(pol, "_time_left", lambda: 0.0)
@@ -131,18 +159,28 @@ def test_stepped_sqp_stops_iterating_at_the_deployment_deadline(monkeypatch):
     assert info["fallback_source"] == "previous_plan" and np.all(np.abs(action) <= 1)
     np.testing.assert_allclose(action * limit, plan[1], rtol=0, atol=limit * 1e-7)  # float32 action
     warm = next(iter(pol._memory[0].values()))
-    assert warm.plan is not None and not np.array_equal(warm.w[:2], warm.plan[:2])
-    np.testing.assert_array_equal(warm.plan[:2 * (HORIZON - 2)], plan[2:].ravel())
-    # the next step (converging again) starts from the iterate and stores a plain solution
+    assert warm.plan is not None and not np.array_equal(warm.w[:2], warm.plan[0][:2])
+    np.testing.assert_array_equal(warm.plan[0][:2 * (HORIZON - 2)], plan[2:].ravel())
+    # a second interruption in a row: still the same plan, shifted once more
+    obs, *_ = env.step(action)
+    action, _ = pol.predict(obs)
+    assert pol.last_info["fallback_source"] == "previous_plan"
+    np.testing.assert_allclose(action * limit, plan[2], rtol=0, atol=limit * 1e-7)
+    iterate = next(iter(pol._memory[0].values()))
+    np.testing.assert_array_equal(iterate.plan[0][:2 * (HORIZON - 3)], plan[3:].ravel())
+    # the next step starts from the interrupted iterate, converges and stores a plain solution
     monkeypatch.undo()
+    starts = []
+    solve = pol._solve
+    monkeypatch.setattr(pol, "_solve", lambda prob, P, guess: starts.append(guess[0].copy()) or
+                        solve(prob, P, guess))
     obs, *_ = env.step(action)
     pol.predict(obs)
     assert pol.last_info["success"] and next(iter(pol._memory[0].values())).plan is None
+    np.testing.assert_array_equal(starts[0][:2 * HORIZON], iterate.w[:2 * HORIZON])
     # without a deadline time decides nothing: the same forced step iterates on
-    free = NMPCPolicy.from_env(env, max_iter=3, **BODY)
-    obs, _ = env.reset(seed=0)
-    for _ in range(3):
-        obs, *_ = env.step(free.predict(obs)[0])
+    monkeypatch.undo()
+    env, free, obs = _warm_policy(monkeypatch, max_iter=3)
     _force_not_converged(monkeypatch, free)
     monkeypatch.setattr(free, "_time_left", lambda: 0.0)
     free.predict(obs)
@@ -156,4 +194,35 @@ def test_rti_of_a_stepped_variant_continues_with_stepped_sqp_iterations():
     assert len(extra) == 1 and pol._extra[extra[0]].settings.solver.max_iter == 1
     _, infos, _ = _episode(pol, 30)
     assert all(i["success"] for i in infos[1:])
-    assert any(i["iterations"] > 1 for i in infos[1:])  # some steps needed more than the RTI
+    more = [i for i in infos[1:] if i["iterations"] > 1]  # steps that needed more than the RTI
+    assert more and all(i["fallback_source"] is None and "; ipopt:" not in i["status"]
+                        and i["status"].startswith("RTI_Not_Converged") for i in more)
+
+
+def test_a_plain_failure_after_an_interruption_restarts_from_the_plan(monkeypatch):
+    """The interrupted iterate is dropped when the next step fails otherwise: the warm start is the
+    plan again (primal and dual), not an iterate chain that never converged."""
+    env, pol, obs = _warm_policy(monkeypatch, deadline_s=60.0)
+    _force_not_converged(monkeypatch, pol)
+    monkeypatch.setattr(pol, "_time_left", lambda: 0.0)
+    action, _ = pol.predict(obs)
+    plan = next(iter(pol._memory[0].values())).plan
+    assert plan is not None
+    # now a failure that is not an interruption: every solve (the IPOPT retry too) fails
+    monkeypatch.setattr(pol, "_time_left", lambda: 60.0)
+    solve = pol._solve
+
+    def failing(prob, P, guess):
+        res = solve(prob, P, guess)
+        res.success = False
+        return res
+
+    monkeypatch.setattr(pol, "_solve", failing)
+    obs, *_ = env.step(action)
+    pol.predict(obs)
+    assert not pol.last_info["success"] and pol.last_info["fallback_source"] == "previous_plan"
+    warm = next(iter(pol._memory[0].values()))
+    assert warm.plan is None
+    N = HORIZON
+    np.testing.assert_array_equal(warm.w[:2 * (N - 1)], plan[0][2:2 * N])
+    np.testing.assert_array_equal(warm.lam_g, plan[2][pol.problem.shift_g])
