@@ -184,6 +184,21 @@ class _Warm:
     #: fallback is ``plan[0]``, and a failure that is not an interruption restarts from ``plan``
     plan: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
+    @classmethod
+    def shifted(cls, prob: NLPProblem, x: tuple[np.ndarray, np.ndarray, np.ndarray],
+                P: np.ndarray, solved: bool = True,
+                plan: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> _Warm:
+        """The warm start from the primal-dual triple ``x`` (and ``plan``) of the solve with
+        parameters ``P``, shifted one step along the time axis."""
+        return cls(*_shift(prob, x), P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), solved,
+                   None if plan is None else _shift(prob, plan))
+
+
+def _shift(prob: NLPProblem, x: tuple[np.ndarray, np.ndarray, np.ndarray]
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A primal-dual triple shifted one step along the time axis (last step repeated)."""
+    return x[0][prob.shift_w], x[1][prob.shift_w], x[2][prob.shift_g]
+
 
 @dataclass
 class _Result:
@@ -707,16 +722,9 @@ class NMPCPolicy:
                key: _Role, index: int | None) -> None:
         """Keep a successful solution, shifted one step along the time axis, as next warm start."""
         assert res.w is not None and res.lam_w is not None and res.lam_g is not None
-        mem[key] = _Warm(res.w[prob.shift_w], res.lam_w[prob.shift_w], res.lam_g[prob.shift_g],
-                         P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy())
+        mem[key] = _Warm.shifted(prob, (res.w, res.lam_w, res.lam_g), P)
         if index is not None:
             self._solutions[index] = res.w
-
-    @staticmethod
-    def _shifted(prob: NLPProblem, x: tuple[np.ndarray, np.ndarray, np.ndarray]
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """A primal-dual triple shifted one step along the time axis."""
-        return x[0][prob.shift_w], x[1][prob.shift_w], x[2][prob.shift_g]
 
     @staticmethod
     def _keep_shifted(prob: NLPProblem, plan: tuple[np.ndarray, np.ndarray, np.ndarray],
@@ -724,8 +732,7 @@ class NMPCPolicy:
         """After a failure keep the previous plan, shifted once more, aligned in time (after an
         interrupted step: the plan, not the interrupted iterate, which did not converge)."""
         if key in mem:
-            mem[key] = _Warm(*NMPCPolicy._shifted(prob, plan),
-                             P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), mem[key].solved)
+            mem[key] = _Warm.shifted(prob, plan, P, mem[key].solved)
 
     @staticmethod
     def _keep_interrupted(prob: NLPProblem, res: _Result,
@@ -734,9 +741,7 @@ class NMPCPolicy:
         """A stepped SQP stopped by the deadline: the next step iterates on from its iterate
         (shifted), the plan stays the previous one (shifted once more)."""
         assert res.w is not None and res.lam_w is not None and res.lam_g is not None
-        mem[key] = _Warm(*NMPCPolicy._shifted(prob, (res.w, res.lam_w, res.lam_g)),
-                         P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), True,
-                         NMPCPolicy._shifted(prob, plan))
+        mem[key] = _Warm.shifted(prob, (res.w, res.lam_w, res.lam_g), P, plan=plan)
 
     @staticmethod
     def _keep_iterate(prob: NLPProblem, res: _Result, P: np.ndarray, mem: dict[_Role, _Warm],
@@ -748,10 +753,9 @@ class NMPCPolicy:
         lam_w = res.lam_w if res.lam_w is not None and np.all(np.isfinite(res.lam_w)) else None
         lam_g = res.lam_g if res.lam_g is not None and np.all(np.isfinite(res.lam_g)) else None
         w = np.clip(res.w, prob.lbw, prob.ubw)
-        mem[key] = _Warm(w[prob.shift_w],
-                         np.zeros(prob.n_w) if lam_w is None else lam_w[prob.shift_w],
-                         np.zeros(prob.n_g) if lam_g is None else lam_g[prob.shift_g],
-                         P[STATE_DIM + ROW:STATE_DIM + ROW + 3].copy(), solved=False)
+        mem[key] = _Warm.shifted(prob, (w, np.zeros(prob.n_w) if lam_w is None else lam_w,
+                                        np.zeros(prob.n_g) if lam_g is None else lam_g), P,
+                                 solved=False)
 
     def _solve(self, prob: NLPProblem, P: np.ndarray,
                guess: tuple[np.ndarray, np.ndarray, np.ndarray]) -> _Result:

@@ -19,8 +19,10 @@ import sys
 from typing import Any
 
 from controllers.solvers import TERMINATIONS
+from controllers.variants import VARIANTS
 from corridor_env.evaluation import PolicySpec
 from corridor_env.sweep import aggregate, conditions
+from corridor_nmpc.argtypes import worker_count
 from corridor_nmpc.experiments import run_sweep
 
 CONTROLLERS = ("nmpc_standard", "nmpc_improved", "nmpc_footprint", "nmpc_improved_footprint")
@@ -43,17 +45,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-ic", type=int, default=50, help="seeded initial conditions (default 50)")
     ap.add_argument("--n-samples", type=int, default=200, help="episode length (default 200)")
     ap.add_argument("--controllers", nargs="+", default=list(CONTROLLERS))
-    ap.add_argument("--n-jobs", type=int, default=-1, help="parallel workers (-1: all cores)")
+    ap.add_argument("--n-jobs", type=worker_count, default=-1, help="parallel workers (-1: all cores)")
     ap.add_argument("--termination", choices=TERMINATIONS, default=None,
                     help="the body-row variants' SQP termination (default: their records')")
     ap.add_argument("--out", default=None, help="also write the table to this Markdown file")
     args = ap.parse_args(argv)
     if args.n_ic < 2 or args.n_samples < 2:
         ap.error("--n-ic and --n-samples must be at least 2")
-    if args.n_jobs == 0 or args.n_jobs < -1:
-        ap.error("--n-jobs must be -1 or a positive number of workers")
     base = [c for c in conditions(axes=["payload"]) if c.level == 0.0]
-    body = ("nmpc_footprint", "nmpc_improved_footprint")
+    body = {f"nmpc_{name}" for name, spec in VARIANTS.items() if spec.body is not None}
     policies = {name: (PolicySpec(name, overrides={"termination": args.termination})
                        if args.termination and name in body else name) for name in args.controllers}
     result = run_sweep(base, policies, list(range(args.n_ic)), args.n_samples, n_jobs=args.n_jobs,

@@ -95,7 +95,7 @@ def _force_not_converged(monkeypatch, pol):
     monkeypatch.setattr(pol.problem, "kkt_status", lambda *a, **k: (False, "forced"))
 
 
-def _warm_policy(monkeypatch, **kw):
+def _warm_policy(**kw):
     """A stepped policy three steps into hardware_circle, and the observation of the next step."""
     env = make_env()
     pol = NMPCPolicy.from_env(env, **BODY, **kw)
@@ -106,7 +106,7 @@ def _warm_policy(monkeypatch, **kw):
 
 
 def test_stepped_sqp_stops_at_max_iter_then_retries(monkeypatch):
-    env, pol, obs = _warm_policy(monkeypatch, max_iter=4)
+    env, pol, obs = _warm_policy(max_iter=4)
     calls = []
     solve = pol._solve
     monkeypatch.setattr(pol, "_solve", lambda *a: calls.append(a[0]) or solve(*a))
@@ -123,7 +123,7 @@ def test_stepped_sqp_stops_at_max_iter_then_retries(monkeypatch):
 
 def test_stepped_sqp_stops_on_a_zero_step(monkeypatch):
     """A call that returns its own starting point ends the iterations (the next would too)."""
-    env, pol, obs = _warm_policy(monkeypatch)
+    env, pol, obs = _warm_policy()
     solve = pol._solve
     calls = []
 
@@ -147,7 +147,7 @@ def test_stepped_sqp_stops_iterating_at_the_deployment_deadline(monkeypatch):
     skipped, the shifted previous plan is applied, and the next step iterates on from the
     interrupted iterate (its warm start), with the plan kept for the fallback."""
     # a deadline no step of this test reaches: only the patched _time_left runs out
-    env, pol, obs = _warm_policy(monkeypatch, deadline_s=60.0)
+    env, pol, obs = _warm_policy(deadline_s=60.0)
     limit = env.unwrapped.params.torque_limit
     plan = pol.predicted_inputs()
     _force_not_converged(monkeypatch, pol)
@@ -180,7 +180,7 @@ def test_stepped_sqp_stops_iterating_at_the_deployment_deadline(monkeypatch):
     np.testing.assert_array_equal(starts[0][:2 * HORIZON], iterate.w[:2 * HORIZON])
     # without a deadline time decides nothing: the same forced step iterates on
     monkeypatch.undo()
-    env, free, obs = _warm_policy(monkeypatch, max_iter=3)
+    env, free, obs = _warm_policy(max_iter=3)
     _force_not_converged(monkeypatch, free)
     monkeypatch.setattr(free, "_time_left", lambda: 0.0)
     free.predict(obs)
@@ -202,7 +202,7 @@ def test_rti_of_a_stepped_variant_continues_with_stepped_sqp_iterations():
 def test_a_plain_failure_after_an_interruption_restarts_from_the_plan(monkeypatch):
     """The interrupted iterate is dropped when the next step fails otherwise: the warm start is the
     plan again (primal and dual), not an iterate chain that never converged."""
-    env, pol, obs = _warm_policy(monkeypatch, deadline_s=60.0)
+    env, pol, obs = _warm_policy(deadline_s=60.0)
     _force_not_converged(monkeypatch, pol)
     monkeypatch.setattr(pol, "_time_left", lambda: 0.0)
     action, _ = pol.predict(obs)
