@@ -10,7 +10,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import corridor_env  # noqa: F401
@@ -19,6 +19,7 @@ from corridor_env.costs import get_parameter_set, quadratic, slack
 from corridor_env.env import CorridorTrackingEnv
 from corridor_env.geometry import chord_headings, tracking_errors, wrap_angle
 from corridor_env.observation import GLOBAL_HEADER, PREVIEW_COLUMNS, ROBOT_HEADER
+from corridor_env.params import LENGTH_TOL
 from corridor_env.paths import ReferencePath
 
 REQUIRED_INFO = {"k", "t", "e_lat", "e_lon", "e_psi", "violation", "cost", "slack", "collision",
@@ -114,16 +115,20 @@ def test_info_keys_at_reset_and_step():
 
 
 def _check_corridor_info(info, d_safe=0.05, clearance=0.10):
+    """The env's contract (CorridorTrackingEnv doc): the boolean checks and ``cost`` allow
+    LENGTH_TOL of round-off beyond the bound, ``slack`` is the exact excess."""
     a = abs(info["e_lat"])
     assert info["cost"] >= 0.0
-    assert info["violation"] == (a > d_safe)
-    assert info["cost"] == (1.0 if a > d_safe else 0.0)
+    assert info["violation"] == (a > d_safe + LENGTH_TOL)
+    assert info["cost"] == (1.0 if a > d_safe + LENGTH_TOL else 0.0)
     assert info["slack"] == pytest.approx(max(0.0, a - d_safe), abs=1e-15)
-    assert info["collision"] == (a > clearance)
+    assert info["collision"] == (a > clearance + LENGTH_TOL)
 
 
 @settings(max_examples=40, deadline=None)
 @given(st.floats(-0.2, 0.2), st.floats(-0.1, 0.1), st.sampled_from(["recovery_line", "recovery_circle"]))
+@example(-0.05, 0.0, "recovery_line")  # a start on the bound: |e_lat| = d_safe + 1e-17 (round-off)
+@example(0.0500001, 0.0, "recovery_line")  # 1e-7 beyond it: a violation
 def test_cost_violation_slack_collision(e_lat0, e_psi0, scenario):
     env = make(scenario=scenario, n_samples=6)
     _, info = env.reset(options={"initial_lateral_error": e_lat0, "initial_heading_error": e_psi0})
