@@ -20,8 +20,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["CACHE_ENV", "UnsafeCacheError", "cache_dir", "check_cache_dir", "build_lock",
-           "build_directory", "cache_entries", "clear_cache"]
+__all__ = ["CACHE_ENV", "DAQP_LIBRARY_PREFIX", "UnsafeCacheError", "cache_dir", "check_cache_dir",
+           "build_lock", "build_directory", "cache_entries", "cache_libraries", "clear_cache"]
 
 logger = logging.getLogger(__name__)
 
@@ -31,6 +31,9 @@ CACHE_ENV = "CORRIDOR_NMPC_CACHE"
 SUFFIX = ".casadi"
 #: Suffixes of every kind of cached artifact (the generated solvers are shared libraries).
 SUFFIXES = (SUFFIX, ".so")
+#: Name prefix of the shared DAQP library that the generated solvers of a cache link
+#: (``controllers.codegen.build_daqp_library``): support code, not an artifact of its own.
+DAQP_LIBRARY_PREFIX = "libcorridor_daqp_"
 
 
 class UnsafeCacheError(RuntimeError):
@@ -90,12 +93,22 @@ def build_directory(root: Path) -> Iterator[Path]:
 
 
 def cache_entries(path: Path | None = None) -> list[tuple[Path, int]]:
-    """The cached artifacts (path, bytes), sorted by name."""
+    """The cached artifacts (path, bytes), sorted by name: the solvers, without the libraries
+    they link (:func:`cache_libraries`)."""
+    return [(p, size) for p, size in _files(path, SUFFIXES) if not p.name.startswith(DAQP_LIBRARY_PREFIX)]
+
+
+def cache_libraries(path: Path | None = None) -> list[tuple[Path, int]]:
+    """The shared libraries the cached generated solvers link (path, bytes), sorted by name."""
+    return [(p, size) for p, size in _files(path, (".so",)) if p.name.startswith(DAQP_LIBRARY_PREFIX)]
+
+
+def _files(path: Path | None, suffixes: tuple[str, ...]) -> list[tuple[Path, int]]:
     path = cache_dir() if path is None else Path(path)
     if not path.is_dir():
         return []
     return sorted((p, p.stat().st_size) for p in path.iterdir()
-                  if p.is_file() and p.name.endswith(SUFFIXES))
+                  if p.is_file() and p.name.endswith(suffixes))
 
 
 def clear_cache(path: Path | None = None) -> int:

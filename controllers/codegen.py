@@ -3,7 +3,9 @@
 CasADi generates C for a function that calls ``sqpmethod`` with the ``daqp`` QP solver: the SQP
 iterations, the line search, the QP solver's setup and the NLP's derivatives in one C function.
 This module writes that source (:func:`generate_source`), compiles it into a shared library
-linked against the DAQP library that ships with CasADi (:func:`compile_library`) and calls it
+together with the project's copy of DAQP 0.5.1 (CasADi's version; ``controllers/daqp``, whose
+setup skips the zero blocks of the QP's Hessian and gives bitwise DAQP's numbers), or linked
+against the DAQP library that ships with CasADi (:func:`compile_library`), and calls it
 through ctypes with persistent numpy buffers (:class:`GeneratedFunction`): one C call per solve,
 no CasADi function-call machinery and no numpy <-> DM conversion.
 
@@ -28,14 +30,21 @@ import logging
 import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-__all__ = ["CODEGEN_FLAGS", "LIB_SUFFIX", "casadi_directory", "generate_source", "compile_command",
-           "compile_library", "GeneratedFunction", "hot_start_daqp", "hot_start_signature", "supported"]
+from controllers.cache import DAQP_LIBRARY_PREFIX
+from controllers.solvers import DAQP_BUILDS
+
+__all__ = ["CODEGEN_FLAGS", "DAQP_BUILDS", "DAQP_DIRECTORY", "DAQP_FLAGS", "LIB_SUFFIX",
+           "build_daqp_library", "calls_daqp", "casadi_directory", "compile_command",
+           "compile_library", "daqp_commands", "daqp_library_name", "daqp_signature",
+           "generate_source", "GeneratedFunction", "hot_start_daqp", "hot_start_signature",
+           "supported"]
 
 logger = logging.getLogger(__name__)
 
@@ -44,6 +53,14 @@ logger = logging.getLogger(__name__)
 CODEGEN_FLAGS = ("-O1",)
 #: Suffix of a compiled solver library.
 LIB_SUFFIX = ".so"
+#: The project's copy of DAQP (``src/``, headers in ``include/daqp``; its README says what differs).
+DAQP_DIRECTORY = Path(__file__).resolve().parent / "daqp"
+#: Flags of the DAQP sources: -O3 vectorises the contiguous loops of its setup;
+#: ``-ffp-contract=off`` keeps every product and sum separately rounded (no fused multiply-add,
+#: which some targets contract by default), so the numbers are DAQP's on every machine.
+DAQP_FLAGS = ("-O3", "-ffp-contract=off")
+#: What a source that calls DAQP includes (CasADi's generated DAQP interface).
+_DAQP_INCLUDE = "#include <daqp/api.h>"
 
 
 def supported() -> bool:
@@ -168,28 +185,116 @@ def hot_start_daqp(source: str) -> str:
     return source[:i] + _HOT_HELPERS + source[i:]
 
 
+def daqp_signature() -> str:
+    """A digest of the project's DAQP sources and :data:`DAQP_FLAGS` (part of the cache key of
+    the generated solvers compiled with them)."""
+    import hashlib
+
+    h = hashlib.sha256(" ".join(DAQP_FLAGS).encode())
+    for path in sorted(DAQP_DIRECTORY.rglob("*")):
+        if path.suffix in (".c", ".h"):
+            h.update(path.relative_to(DAQP_DIRECTORY).as_posix().encode() + b"\0")
+            h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def calls_daqp(source: Path) -> bool:
+    """True when the generated C ``source`` calls DAQP (CasADi's DAQP interface)."""
+    return _DAQP_INCLUDE in Path(source).read_text()
+
+
+def daqp_commands(directory: Path, compiler: str = "gcc") -> tuple[list[list[str]], tuple[Path, ...]]:
+    """The commands that compile the project's DAQP sources into object files in
+    ``directory``, and those files."""
+    commands, objects = [], []
+    for src in sorted((DAQP_DIRECTORY / "src").glob("*.c")):
+        obj = Path(directory) / f"daqp_{src.stem}.o"
+        commands.append([compiler, *DAQP_FLAGS, "-fPIC", "-c", str(src),
+                         f"-I{DAQP_DIRECTORY / 'include' / 'daqp'}", "-o", str(obj)])
+        objects.append(obj)
+    return commands, tuple(objects)
+
+
+def daqp_library_name(compiler: str = "gcc") -> str:
+    """File name of the shared library of the project's DAQP built by ``compiler``
+    (:func:`build_daqp_library`; the digest of the sources, flags and compiler in the name)."""
+    import hashlib
+
+    digest = hashlib.sha256(f"{daqp_signature()} {compiler}".encode()).hexdigest()[:16]
+    return f"{DAQP_LIBRARY_PREFIX}{digest}{LIB_SUFFIX}"
+
+
+def build_daqp_library(library: Path, compiler: str = "gcc") -> None:
+    """Compile the project's DAQP into the shared library ``library`` (its soname is its file
+    name; the object files in a temporary directory next to it, removed). The generated solvers
+    of one cache link this one library (:func:`compile_library`), so a process that runs several
+    of them holds one copy of DAQP's code, as with CasADi's ``libdaqp``."""
+    library = Path(library)
+    with tempfile.TemporaryDirectory(prefix="build-daqp-", dir=library.parent) as tmp:
+        commands, objects = daqp_commands(Path(tmp), compiler)
+        for cmd, obj in zip(commands, objects, strict=True):
+            _run(cmd, obj.name)
+        tmp_lib = Path(tmp) / library.name
+        _run([compiler, "-shared", f"-Wl,-soname,{library.name}", *map(str, objects), "-lm",
+              "-o", str(tmp_lib)], library.name)
+        os.replace(tmp_lib, library)
+
+
 def compile_command(source: Path, library: Path, compiler: str = "gcc",
                     flags: tuple[str, ...] = CODEGEN_FLAGS,
-                    libraries: tuple[str, ...] = ("daqp",)) -> list[str]:
-    """The compiler command that builds ``library`` from ``source``, linked against
-    ``libraries`` of CasADi's package (DAQP; e.g. also ``hpipm`` and ``blasfeo`` for a solver
-    generated with HPIPM)."""
+                    libraries: tuple[str, ...] = ("daqp",), objects: tuple[Path, ...] = ()
+                    ) -> list[str]:
+    """The compiler command that builds ``library`` from ``source`` and ``objects``, linked
+    against ``libraries`` of CasADi's package (DAQP; e.g. also ``hpipm`` and ``blasfeo`` for a
+    solver generated with HPIPM). With ``objects`` (the project's DAQP: its object files,
+    :func:`daqp_commands`, or its shared library, :func:`build_daqp_library`, found next to
+    ``library`` when loaded) the headers are the project's copy's."""
     cdir = casadi_directory()
-    return [compiler, *flags, "-fPIC", "-shared", str(source), f"-I{cdir / 'include'}",
-            f"-L{cdir}", *(f"-l{name}" for name in libraries), f"-Wl,-rpath,{cdir}", "-lm",
-            "-o", str(library)]
+    include = DAQP_DIRECTORY / "include" if objects else cdir / "include"
+    link = [f"-L{cdir}", *(f"-l{name}" for name in libraries), f"-Wl,-rpath,{cdir}"] if libraries else []
+    if any(Path(o).suffix == LIB_SUFFIX for o in objects):
+        link.append("-Wl,-rpath,$ORIGIN")
+    return [compiler, *flags, "-fPIC", "-shared", str(source), f"-I{include}",
+            *(str(o) for o in objects), *link, "-lm", "-o", str(library)]
+
+
+def _run(cmd: list[str], what: str) -> None:
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"compiling {what} failed ({proc.returncode}): "
+                           f"{(proc.stderr or proc.stdout).strip()[:2000]}")
 
 
 def compile_library(source: Path, library: Path, compiler: str = "gcc",
                     flags: tuple[str, ...] = CODEGEN_FLAGS,
-                    libraries: tuple[str, ...] = ("daqp",)) -> None:
-    """Compile ``source`` into the shared library ``library`` (:func:`compile_command`);
+                    libraries: tuple[str, ...] = ("daqp",), daqp: str = "project",
+                    daqp_library: Path | None = None) -> None:
+    """Compile ``source`` into the shared library ``library`` (:func:`compile_command`).
+
+    ``daqp="project"`` (default): a source that calls DAQP gets the project's DAQP instead of
+    CasADi's ``libdaqp`` in ``libraries``: linked against ``daqp_library`` (built by
+    :func:`build_daqp_library`; ``library`` must then be loaded from that library's directory),
+    or, without it, compiled in (object files next to ``library``, removed afterwards).
+    ``"casadi"``: linked against ``libraries`` as given. ValueError for another ``daqp``;
     RuntimeError with the compiler's message on failure."""
-    cmd = compile_command(source, library, compiler, flags, libraries)
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        raise RuntimeError(f"compiling {source.name} failed ({proc.returncode}): "
-                           f"{(proc.stderr or proc.stdout).strip()[:2000]}")
+    if daqp not in DAQP_BUILDS:
+        raise ValueError(f"daqp must be one of {DAQP_BUILDS}, got {daqp!r}")
+    commands: list[list[str]] = []
+    objects: tuple[Path, ...] = ()
+    if daqp == "project" and calls_daqp(source):
+        libraries = tuple(name for name in libraries if name != "daqp")
+        if daqp_library is not None:
+            objects = (Path(daqp_library),)
+        else:
+            commands, objects = daqp_commands(Path(library).parent, compiler)
+    built = objects if commands else ()  # object files of this call (removed afterwards)
+    try:
+        for cmd, obj in zip(commands, built, strict=True):
+            _run(cmd, obj.name)
+        _run(compile_command(source, library, compiler, flags, libraries, objects), Path(source).name)
+    finally:
+        for obj in built:
+            obj.unlink(missing_ok=True)
 
 
 class GeneratedFunction:

@@ -105,7 +105,7 @@ JIT_FLAGS = ("-O1",)
 #: soft variants from N = 41 are not.
 JIT_MAX_INSTRUCTIONS = 30000
 #: Bump when the cached files' layout changes.
-_CACHE_FORMAT = 5
+_CACHE_FORMAT = 6
 
 logger = logging.getLogger(__name__)
 
@@ -863,8 +863,12 @@ class NLPProblem:
         t0 = time.perf_counter()
         with build_directory(path.parent) as tmp:
             src = codegen.generate_source(checked, tmp, hot_start=s.solver.hot_start)
+            daqp_lib = None
+            if s.solver.daqp == "project" and codegen.calls_daqp(src):
+                daqp_lib = self._daqp_library(path.parent)
             tmp_lib = tmp / path.name
-            codegen.compile_library(src, tmp_lib, s.solver.c_compiler)
+            codegen.compile_library(src, tmp_lib, s.solver.c_compiler, daqp=s.solver.daqp,
+                                    daqp_library=daqp_lib)
             os.replace(tmp_lib, path)
         seconds = time.perf_counter() - t0
         logger.warning("NMPC: compiled the %s %s solver in %.1f s", s.name, s.solver.name, seconds)
@@ -875,6 +879,17 @@ class NLPProblem:
             path.with_name(path.name + ".json").write_text(json.dumps(about) + "\n")
         except OSError:
             pass
+
+    def _daqp_library(self, root: Path) -> Path:
+        """The project's DAQP as one shared library in the cache ``root``, built once (under
+        its lock); every generated solver of the cache links it."""
+        cc = self.settings.solver.c_compiler
+        lib = root / codegen.daqp_library_name(cc)
+        if not lib.is_file():
+            with build_lock(lib):
+                if not lib.is_file():  # not built by another process meanwhile
+                    codegen.build_daqp_library(lib, cc)
+        return lib
 
     def _cache_key(self, nlp: dict[str, Any]) -> str:
         """sha256 of the NLP graph, its bounds (functions of theta), solver options (the
@@ -888,11 +903,15 @@ class NLPProblem:
             hessian += f" {HESSIAN_AUGMENTATION!r}"
         generated = s.solver.generate == "solver"
         # not in the artifact: the deadline; the hot start outside the generated solver
-        # nor the termination (a loop of the policy around the artifact)
+        # nor the termination (a loop of the policy around the artifact); DAQP's build only in
+        # a generated solver
         solver = dataclasses.replace(s.solver, deadline_s=None, termination=None,
-                                     hot_start=s.solver.hot_start and generated)
+                                     hot_start=s.solver.hot_start and generated,
+                                     daqp=s.solver.daqp if generated else "project")
         flags = codegen.CODEGEN_FLAGS if generated else JIT_FLAGS
         hot = f"hot start {codegen.hot_start_signature()}" if solver.hot_start else "cold start"
+        if generated and solver.daqp == "project":  # compiled into the library
+            hot += f"; daqp {codegen.daqp_signature()}"
         for part in (str(_CACHE_FORMAT), ca.__version__, platform.machine(), platform.system(),
                      s.solver.c_compiler, " ".join(flags), repr(solver), hot, s.shooting,
                      repr(sorted(solver.casadi_options(s.shooting).items())), hessian,

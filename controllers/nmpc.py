@@ -295,7 +295,7 @@ class NMPCPolicy:
         Overrides: ``horizon`` (<= the env's), ``Q``, ``R``, ``Q_T``, ``rho_base``, ``gamma``,
         ``lambda_lin`` (soft variants), ``shooting``, ``max_iter``, ``tol``, ``qpsol``,
         ``convexify``, ``compiled`` (alias ``jit``), ``compiler``, ``generate``, ``hot_start``,
-        ``deadline_s``, ``termination``, ``realtime``.
+        ``daqp``, ``deadline_s``, ``termination``, ``realtime``.
         """
         base = env.unwrapped
         if getattr(base, "obs_frame", None) != "global":

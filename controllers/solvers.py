@@ -49,6 +49,8 @@ TERMINATIONS: tuple[str, ...] = ("sqpmethod", "kkt")
 #: QPs) and ``qrqp`` (sparse QR active set). ``auto``: daqp with single shooting, qrqp with
 #: multiple shooting.
 QPSOLS: tuple[str, ...] = ("auto", "daqp", "qrqp")
+#: The DAQP a generated solver is compiled with (:attr:`SolverOptions.daqp`).
+DAQP_BUILDS: tuple[str, ...] = ("project", "casadi")
 #: What ``compiled`` compiles (:attr:`SolverOptions.generate`).
 GENERATE = ("solver", "functions")
 _PLUGINS = {"sqp": "sqpmethod", "rti": "sqpmethod", "ipopt": "ipopt"}
@@ -95,6 +97,11 @@ class SolverOptions:
             QP's dual guess (at a step's first iteration the shifted multipliers of the previous
             step), and again from an empty one when that fails (``controllers.codegen``); False
             gives CasADi's cold start. No effect on the uncompiled and ``"functions"`` paths.
+        daqp: the DAQP a generated solver is compiled with (:data:`DAQP_BUILDS`):
+            ``"project"`` (default) the project's copy of CasADi's DAQP 0.5.1, whose setup skips
+            the zero blocks of the QP's Hessian (bitwise the same numbers, faster;
+            ``controllers/daqp/README.md``); ``"casadi"`` CasADi's ``libdaqp`` (the comparison).
+            No effect on the uncompiled and ``"functions"`` paths.
         deadline_s: deployment deadline per step (wall s from the call of ``predict``); None or
             ``math.inf``: none (evaluation: iteration limits only).
         termination: ``"sqpmethod"`` or ``"kkt"`` (:data:`TERMINATIONS`, module doc; applies to
@@ -112,6 +119,7 @@ class SolverOptions:
     compiler: str | None = None
     generate: str = "solver"
     hot_start: bool = True
+    daqp: str = "project"
     deadline_s: float | None = None
     termination: str | None = None
 
@@ -137,6 +145,8 @@ class SolverOptions:
             raise ValueError(f"compiler must be a non-empty string or None, got {self.compiler!r}")
         if self.generate not in GENERATE:
             raise ValueError(f"generate must be one of {GENERATE}, got {self.generate!r}")
+        if not isinstance(self.daqp, str) or self.daqp not in DAQP_BUILDS:
+            raise ValueError(f"daqp must be one of {DAQP_BUILDS}, got {self.daqp!r}")
         if self.qpsol not in QPSOLS:
             raise ValueError(f"qpsol must be one of {QPSOLS}, got {self.qpsol!r}")
         if self.termination is not None and self.termination not in TERMINATIONS:

@@ -73,6 +73,8 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "compiled": {"solver": "sqp", "compiled": True},
     # the generated solver with CasADi's cold-started DAQP (the hot start's side-by-side reference)
     "compiled_cold": {"solver": "sqp", "compiled": True, "hot_start": False},
+    # the generated solver linked against CasADi's libdaqp (the reference of the project's DAQP)
+    "compiled_casadi_daqp": {"solver": "sqp", "compiled": True, "daqp": "casadi"},
     # the generated solver iterating to sqpmethod's own test (the body-row variants' previous
     # default; for the paper's variants the same as compiled)
     "compiled_sqpmethod": {"solver": "sqp", "compiled": True, "termination": "sqpmethod"},
@@ -81,7 +83,8 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "ipopt": {"solver": "ipopt", "compiled": False},
 }
 #: The configurations run by default (``sqp_single`` only on request: for the paper's variants it
-#: is ``sqp``; ``compiled_cold`` and ``compiled_sqpmethod`` only on request).
+#: is ``sqp``; ``compiled_cold``, ``compiled_casadi_daqp`` and ``compiled_sqpmethod`` only on
+#: request).
 DEFAULT_CONFIGS = ("sqp", "compiled", "functions", "rti", "ipopt")
 DEFAULT = "compiled"
 REFERENCE = "ipopt"

@@ -13,7 +13,14 @@ import json
 import sys
 from typing import Any
 
-from controllers.cache import UnsafeCacheError, cache_dir, cache_entries, check_cache_dir, clear_cache
+from controllers.cache import (
+    UnsafeCacheError,
+    cache_dir,
+    cache_entries,
+    cache_libraries,
+    check_cache_dir,
+    clear_cache,
+)
 
 
 def add_cache_command(sub: Any) -> None:
@@ -60,6 +67,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser | None = None)
             except (ValueError, KeyError, TypeError):
                 desc = ""
         sys.stdout.write(f"  {path.name}  {_size(size + lib_size)}{desc}\n")
+    for path, size in cache_libraries(root):
+        sys.stdout.write(f"  {path.name}  {_size(size)}  (DAQP, linked by the generated solvers)\n")
     sys.stdout.write(f"  {len(entries)} artifact(s), {_size(total)} in all\n")
     return 0
 

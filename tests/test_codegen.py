@@ -14,6 +14,7 @@ from test_nmpc_compiled import params_vector  # the NLP's parameter vector at th
 
 import corridor_env  # noqa: F401
 from controllers import codegen
+from controllers.cache import cache_entries, cache_libraries
 from controllers.nlp import CACHE_ENV, GeneratedStep
 from controllers.nmpc import NMPCPolicy
 
@@ -127,6 +128,35 @@ def test_hot_started_daqp_gives_the_cold_solution_from_any_dual_guess(shared_cac
 
 
 @needs_cc
+def test_the_projects_daqp_gives_casadis_numbers_bitwise(shared_cache, monkeypatch):
+    """The generated solver compiled with the project's DAQP (controllers/daqp) and the same
+    solver linked against CasADi's libdaqp: bitwise the same closed loop, and the same outputs
+    byte for byte from random primal and dual guesses (wrong working sets included)."""
+    monkeypatch.setenv(CACHE_ENV, str(shared_cache))
+    env = gym.make("CorridorTracking-v0", scenario="recovery_line")
+    ours = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=True)
+    ref = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=True, daqp="casadi")
+    assert ours.settings.solver.daqp == "project" and ref.settings.solver.daqp == "casadi"
+    assert ours.problem.cache_file != ref.problem.cache_file
+    a_ours, s_ours = closed_loop(ours)
+    a_ref, s_ref = closed_loop(ref)
+    assert a_ours.tobytes() == a_ref.tobytes() and s_ours == s_ref
+    env.reset(seed=0)
+    prob_o, prob_r = ours.problem, ref.problem
+    P = params_vector(prob_o, env.unwrapped)
+    rng = np.random.default_rng(2)
+    w0 = prob_o.initial_guess(P)
+    for k in range(12):
+        lam_w = rng.normal(0.0, 5.0, prob_o.n_w) * (k > 0)
+        lam_g = rng.normal(0.0, 5.0, prob_o.n_g) * (k > 0)
+        out_o = prob_o.step.numpy(w0, P, lam_w, lam_g)
+        out_r = prob_r.step.numpy(w0, P, lam_w, lam_g)
+        assert np.all(np.isfinite(out_o)) and out_o.tobytes() == out_r.tobytes()
+        assert prob_o.step.stats() == prob_r.step.stats()
+        w0 = out_o[:prob_o.n_w] + rng.normal(0.0, 0.5, prob_o.n_w)
+
+
+@needs_cc
 def test_body_variant_generated_with_multiple_shooting(shared_cache, monkeypatch):
     """``improved_footprint`` (multiple shooting, qrqp): the generated solver gives the closed
     loop of sqpmethod, step for step, with the same verdicts."""
@@ -175,7 +205,8 @@ def test_export_c_builds_without_python_and_replays_the_episode(tmp_path):
     assert main(["export-c", "--variant", "improved", "--out", str(out), "--horizon", str(HORIZON),
                  "--steps", "60"]) == 0
     for name in ("Makefile", "README.md", "nmpc_layout.h", "nmpc_api.c", "nmpc_step_gen.c",
-                 "example.c", "replay.c", "episode.txt", "lib/libdaqpstat.a", "include/daqp/api.h"):
+                 "example.c", "replay.c", "episode.txt", "include/daqp/api.h", "daqp/src/utils.c",
+                 "daqp/LICENSE"):
         assert (out / name).is_file(), name
     assert "#define NMPC_LAYOUT_VERSION 1" in (out / "nmpc_layout.h").read_text()
     test = subprocess.run(["make", "-s", "-C", str(out), "test"], capture_output=True, text=True)
@@ -247,3 +278,37 @@ def test_a_damaged_cached_library_is_built_again(tmp_path):
     os.replace(damaged, path)  # a new file, as a build writes it
     path2, built2, err = build()
     assert path2 == path and built2 and "unreadable" in err
+
+
+@needs_cc
+def test_the_generated_solvers_of_a_cache_share_one_daqp_library(tmp_path):
+    """Built once per cache and linked by every generated solver that calls DAQP (found next
+    to it when loaded); a solver whose DAQP library is gone is built again, with the library."""
+    import os
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, CACHE_ENV: str(tmp_path), "PYTHONPATH": str(root), "CORRIDOR_NMPC_COMPILE": "1"}
+
+    def build(variant="improved"):
+        code = BUILD.replace('variant="standard"', f'variant="{variant}"')
+        proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        path, built = proc.stdout.split()
+        return Path(path), built == "True", proc.stderr
+
+    path, built, _ = build()
+    libs = sorted(tmp_path.glob("libcorridor_daqp_*.so"))
+    assert built and len(libs) == 1 and libs[0].name == codegen.daqp_library_name()
+    needed = subprocess.run(["ldd", str(path)], capture_output=True, text=True).stdout
+    assert f"{libs[0].name} => {libs[0]}" in needed and "casadi/libdaqp" not in needed
+    path2, built2, _ = build("standard")
+    assert built2 and path2 != path and sorted(tmp_path.glob("libcorridor_daqp_*.so")) == libs
+    # two artifacts; the library they link is listed apart
+    assert [p for p, _ in cache_entries(tmp_path)] == sorted([path, path2])
+    assert [p for p, _ in cache_libraries(tmp_path)] == libs
+    assert not list(tmp_path.glob("build*")) and not list(tmp_path.glob("*.o"))
+    libs[0].unlink()
+    path3, built3, err = build()
+    assert path3 == path and built3 and "unreadable" in err and libs[0].is_file()

@@ -104,6 +104,9 @@ def test_overrides_and_bad_input():
         NMPCPolicy.from_env(env, solver="snopt")
     with pytest.raises(ValueError, match="qpsol"):
         NMPCPolicy.from_env(env, qpsol="osqp")
+    for bad in ("mine", None, 1):
+        with pytest.raises(ValueError, match="daqp"):
+            NMPCPolicy.from_env(env, daqp=bad)
     with pytest.raises(ValueError, match="jit"):
         NMPCPolicy.from_env(env, jit="yes")
     for bad in (True, "1e-6", None):  # booleans are not numbers here

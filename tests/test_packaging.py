@@ -71,6 +71,9 @@ def test_wheel_ships_the_packages_with_py_typed_and_the_license(wheel):
         assert f"{pkg}/__init__.py" in names
         assert f"{pkg}/py.typed" in names
     assert "corridor_env/env.py" in names and "controllers/nmpc.py" in names
+    # the DAQP sources the generated solvers are compiled with, and their licence
+    assert {"controllers/daqp/LICENSE", "controllers/daqp/README.md", "controllers/daqp/src/utils.c",
+            "controllers/daqp/include/daqp/api.h"} <= names
     licence = [n for n in names if n.endswith(".dist-info/licenses/LICENSE")]
     assert len(licence) == 1
     with zipfile.ZipFile(wheel) as z:
