@@ -57,7 +57,8 @@ LIB_SUFFIX = ".so"
 DAQP_DIRECTORY = Path(__file__).resolve().parent / "daqp"
 #: Flags of the DAQP sources: -O3 vectorises the contiguous loops of its setup;
 #: ``-ffp-contract=off`` keeps every product and sum separately rounded (no fused multiply-add,
-#: which some targets contract by default), so the numbers are DAQP's on every machine.
+#: which some targets contract by default): the rounding of a build of DAQP without fused
+#: multiply-add, which is what CasADi's ``libdaqp`` is on x86-64.
 DAQP_FLAGS = ("-O3", "-ffp-contract=off")
 #: What a source that calls DAQP includes (CasADi's generated DAQP interface).
 _DAQP_INCLUDE = "#include <daqp/api.h>"
@@ -217,10 +218,13 @@ def daqp_commands(directory: Path, compiler: str = "gcc") -> tuple[list[list[str
 
 def daqp_library_name(compiler: str = "gcc") -> str:
     """File name of the shared library of the project's DAQP built by ``compiler``
-    (:func:`build_daqp_library`; the digest of the sources, flags and compiler in the name)."""
+    (:func:`build_daqp_library`; a digest of the sources, the flags, the compiler and the
+    machine in the name, as in the solvers' cache key)."""
     import hashlib
+    import platform
 
-    digest = hashlib.sha256(f"{daqp_signature()} {compiler}".encode()).hexdigest()[:16]
+    key = f"{daqp_signature()} {compiler} {platform.machine()} {platform.system()}"
+    digest = hashlib.sha256(key.encode()).hexdigest()[:16]
     return f"{DAQP_LIBRARY_PREFIX}{digest}{LIB_SUFFIX}"
 
 
@@ -250,11 +254,13 @@ def compile_command(source: Path, library: Path, compiler: str = "gcc",
     :func:`daqp_commands`, or its shared library, :func:`build_daqp_library`, found next to
     ``library`` when loaded) the headers are the project's copy's."""
     cdir = casadi_directory()
-    include = DAQP_DIRECTORY / "include" if objects else cdir / "include"
+    # the project's DAQP headers first (<daqp/api.h>), CasADi's for the other QP solvers
+    include = [f"-I{DAQP_DIRECTORY / 'include'}"] if objects else []
+    include.append(f"-I{cdir / 'include'}")
     link = [f"-L{cdir}", *(f"-l{name}" for name in libraries), f"-Wl,-rpath,{cdir}"] if libraries else []
     if any(Path(o).suffix == LIB_SUFFIX for o in objects):
         link.append("-Wl,-rpath,$ORIGIN")
-    return [compiler, *flags, "-fPIC", "-shared", str(source), f"-I{include}",
+    return [compiler, *flags, "-fPIC", "-shared", str(source), *include,
             *(str(o) for o in objects), *link, "-lm", "-o", str(library)]
 
 
@@ -274,27 +280,24 @@ def compile_library(source: Path, library: Path, compiler: str = "gcc",
     ``daqp="project"`` (default): a source that calls DAQP gets the project's DAQP instead of
     CasADi's ``libdaqp`` in ``libraries``: linked against ``daqp_library`` (built by
     :func:`build_daqp_library`; ``library`` must then be loaded from that library's directory),
-    or, without it, compiled in (object files next to ``library``, removed afterwards).
+    or, without it, compiled in (object files in a temporary directory next to ``library``).
     ``"casadi"``: linked against ``libraries`` as given. ValueError for another ``daqp``;
     RuntimeError with the compiler's message on failure."""
     if daqp not in DAQP_BUILDS:
         raise ValueError(f"daqp must be one of {DAQP_BUILDS}, got {daqp!r}")
-    commands: list[list[str]] = []
-    objects: tuple[Path, ...] = ()
-    if daqp == "project" and calls_daqp(source):
+    project = daqp == "project" and calls_daqp(source)
+    if project:
         libraries = tuple(name for name in libraries if name != "daqp")
-        if daqp_library is not None:
-            objects = (Path(daqp_library),)
-        else:
-            commands, objects = daqp_commands(Path(library).parent, compiler)
-    built = objects if commands else ()  # object files of this call (removed afterwards)
-    try:
-        for cmd, obj in zip(commands, built, strict=True):
+    if not project or daqp_library is not None:
+        objects = (Path(daqp_library),) if project else ()
+        _run(compile_command(source, library, compiler, flags, libraries, objects), Path(source).name)
+        return
+    # DAQP compiled in: its object files in a directory of this build, removed afterwards
+    with tempfile.TemporaryDirectory(prefix="build-daqp-", dir=Path(library).parent) as tmp:
+        commands, objects = daqp_commands(Path(tmp), compiler)
+        for cmd, obj in zip(commands, objects, strict=True):
             _run(cmd, obj.name)
         _run(compile_command(source, library, compiler, flags, libraries, objects), Path(source).name)
-    finally:
-        for obj in built:
-            obj.unlink(missing_ok=True)
 
 
 class GeneratedFunction:

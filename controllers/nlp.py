@@ -44,6 +44,7 @@ multipliers after an IPOPT solve, :meth:`NLPProblem.complementary_multipliers`).
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import dataclasses
 import hashlib
 import json
@@ -285,6 +286,17 @@ class GeneratedStep:
         self.__dict__.update(state)
         self._fn = codegen.GeneratedFunction(self.library, "nmpc_step")
         self.theta = self._theta
+
+
+def _loadable(library: Path) -> bool:
+    """True when the shared library ``library`` exists and the dynamic loader accepts it."""
+    if not library.is_file():
+        return False
+    try:
+        ctypes.CDLL(str(library))
+    except OSError:
+        return False
+    return True
 
 
 def _read_only(values: Any) -> np.ndarray:
@@ -831,6 +843,8 @@ class NLPProblem:
         path = root / f"{stem}{codegen.LIB_SUFFIX}"
         self.cache_file = path
         self.solver = None
+        if s.solver.daqp == "project" and s.solver.qp_solver(s.shooting) == "daqp":
+            self._daqp_library(root)  # what the solver links: there and loadable first
         step = self._load_library(path, warn=True)
         if step is None:
             with build_lock(path):
@@ -882,12 +896,16 @@ class NLPProblem:
 
     def _daqp_library(self, root: Path) -> Path:
         """The project's DAQP as one shared library in the cache ``root``, built once (under
-        its lock); every generated solver of the cache links it."""
+        its lock) and built again when it is missing or cannot be loaded; every generated
+        solver of the cache links it."""
         cc = self.settings.solver.c_compiler
         lib = root / codegen.daqp_library_name(cc)
-        if not lib.is_file():
+        if not _loadable(lib):
             with build_lock(lib):
-                if not lib.is_file():  # not built by another process meanwhile
+                if not _loadable(lib):  # not built by another process meanwhile
+                    if lib.is_file():
+                        logger.warning("NMPC: cached %s unreadable, building it again", lib)
+                    lib.unlink(missing_ok=True)
                     codegen.build_daqp_library(lib, cc)
         return lib
 

@@ -99,8 +99,9 @@ class SolverOptions:
             gives CasADi's cold start. No effect on the uncompiled and ``"functions"`` paths.
         daqp: the DAQP a generated solver is compiled with (:data:`DAQP_BUILDS`):
             ``"project"`` (default) the project's copy of CasADi's DAQP 0.5.1, whose setup skips
-            the zero blocks of the QP's Hessian (bitwise the same numbers, faster;
-            ``controllers/daqp/README.md``); ``"casadi"`` CasADi's ``libdaqp`` (the comparison).
+            the zero blocks of the QP's Hessian (bitwise the same numbers; faster where there are
+            such blocks, the soft variants' slacks; ``controllers/daqp/README.md``);
+            ``"casadi"`` CasADi's ``libdaqp`` (the comparison).
             No effect on the uncompiled and ``"functions"`` paths.
         deadline_s: deployment deadline per step (wall s from the call of ``predict``); None or
             ``math.inf``: none (evaluation: iteration limits only).

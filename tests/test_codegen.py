@@ -17,6 +17,7 @@ from controllers import codegen
 from controllers.cache import cache_entries, cache_libraries
 from controllers.nlp import CACHE_ENV, GeneratedStep
 from controllers.nmpc import NMPCPolicy
+from controllers.solvers import SolverOptions
 
 HORIZON = 4  # a small NLP: generated and compiled in seconds
 needs_cc = pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("make") is None,
@@ -283,7 +284,7 @@ def test_a_damaged_cached_library_is_built_again(tmp_path):
 @needs_cc
 def test_the_generated_solvers_of_a_cache_share_one_daqp_library(tmp_path):
     """Built once per cache and linked by every generated solver that calls DAQP (found next
-    to it when loaded); a solver whose DAQP library is gone is built again, with the library."""
+    to it when loaded); a missing or damaged library is built again, alone."""
     import os
     import sys
     from pathlib import Path
@@ -300,7 +301,8 @@ def test_the_generated_solvers_of_a_cache_share_one_daqp_library(tmp_path):
 
     path, built, _ = build()
     libs = sorted(tmp_path.glob("libcorridor_daqp_*.so"))
-    assert built and len(libs) == 1 and libs[0].name == codegen.daqp_library_name()
+    assert built and len(libs) == 1
+    assert libs[0].name == codegen.daqp_library_name(SolverOptions().c_compiler)
     needed = subprocess.run(["ldd", str(path)], capture_output=True, text=True).stdout
     assert f"{libs[0].name} => {libs[0]}" in needed and "casadi/libdaqp" not in needed
     path2, built2, _ = build("standard")
@@ -309,6 +311,14 @@ def test_the_generated_solvers_of_a_cache_share_one_daqp_library(tmp_path):
     assert [p for p, _ in cache_entries(tmp_path)] == sorted([path, path2])
     assert [p for p, _ in cache_libraries(tmp_path)] == libs
     assert not list(tmp_path.glob("build*")) and not list(tmp_path.glob("*.o"))
+    # the library alone is built again (the solver is loaded, not compiled again): missing ...
     libs[0].unlink()
     path3, built3, err = build()
-    assert path3 == path and built3 and "unreadable" in err and libs[0].is_file()
+    assert path3 == path and not built3 and libs[0].is_file() and "compiling" not in err
+    # ... or damaged
+    damaged = libs[0].with_suffix(".tmp")
+    damaged.write_bytes(b"not a shared library")
+    os.replace(damaged, libs[0])
+    path4, built4, err = build()
+    assert path4 == path and not built4 and "unreadable, building it again" in err
+    assert "compiling" not in err

@@ -83,8 +83,10 @@ def _qp(rng, n, nd, rows, coupling=False, a_zeros=0.5):
 def test_the_projects_daqp_returns_casadis_results_bitwise(libraries, seed):
     rng = np.random.default_rng(seed)
     active = 0
+    # (n, dense block, rows, coupling): blocks of slacks, none (12, 12: only A's zeros to
+    # skip), a coupling that ends the block early, a 2 x 2 dense block
     for n, nd, rows, coupling in [(12, 8, 8, False), (12, 12, 6, False), (30, 20, 20, False),
-                                  (30, 20, 20, True), (9, 1, 5, False), (25, 10, 30, True)]:
+                                  (30, 20, 20, True), (9, 2, 5, False), (25, 10, 30, True)]:
         H, f, A, lower, upper = _qp(rng, n, nd, rows, coupling)
         ours = _solve(libraries["project"], H, f, A, lower, upper, n)
         ref = _solve(libraries["casadi"], H, f, A, lower, upper, n)

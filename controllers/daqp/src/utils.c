@@ -75,7 +75,9 @@ int update_ldp(const int mask, DAQPWorkspace *work){
 // the first index from which every column of H is exactly zero above its diagonal, so that
 // H = blockdiag(H[:nd,:nd], diagonal), and so are R and R^{-1}. update_Rinv and update_M skip
 // only products with an operand in that block's zero off-diagonal part (or a zero entry of A);
-// every other entry gets DAQP 0.5.1's operations in its order (for finite H and A: x - 0*y = x).
+// every other entry gets DAQP 0.5.1's operations in its order. A skipped term is x - 0*y, which
+// is x for finite y (up to the sign of a zero x): the results are the original's, bar the signs
+// of zeros, as long as no intermediate value overflows.
 static int trailing_diagonal(const DAQPWorkspace *work){
     const int n = NX;
     int i,j,nd = n;
@@ -189,7 +191,7 @@ void update_M(DAQPWorkspace *work, const int mask){
     const int n = NX;
     const int mA = N_CONSTR-N_SIMPLE;
     int stop_id =  (UPDATE_Rinv &mask) ? NX : NX-N_SIMPLE;
-    if(work->Rinv != NULL && stop_id == n){
+    if(work->Rinv != NULL && (mask&UPDATE_Rinv)){  // R^{-1} from the current H
         // corridor-nmpc: M = A R^{-1} row by row, adding the rows j of R^{-1} from the last
         // (DAQP's order, the loop below), over the columns where R^{-1} can be nonzero
         // (trailing_diagonal) and only for the nonzero entries of A
