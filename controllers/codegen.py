@@ -26,6 +26,7 @@ process). Calls on one library are not thread-safe: its working memory is static
 from __future__ import annotations
 
 import ctypes
+import functools
 import logging
 import os
 import subprocess
@@ -40,9 +41,10 @@ import numpy as np
 from controllers.cache import DAQP_LIBRARY_PREFIX
 from controllers.solvers import DAQP_BUILDS
 
-__all__ = ["CODEGEN_FLAGS", "DAQP_BUILDS", "DAQP_DIRECTORY", "DAQP_FLAGS", "LIB_SUFFIX",
+__all__ = ["CODEGEN_FLAGS", "DAQP_DIRECTORY", "DAQP_FLAGS", "LIB_SUFFIX",
            "build_daqp_library", "calls_daqp", "casadi_directory", "compile_command",
-           "compile_library", "daqp_commands", "daqp_library_name", "daqp_signature",
+           "compile_daqp_objects", "compile_library", "daqp_commands", "daqp_library_name",
+           "daqp_signature",
            "generate_source", "GeneratedFunction", "hot_start_daqp", "hot_start_signature",
            "supported"]
 
@@ -186,9 +188,10 @@ def hot_start_daqp(source: str) -> str:
     return source[:i] + _HOT_HELPERS + source[i:]
 
 
+@functools.cache
 def daqp_signature() -> str:
     """A digest of the project's DAQP sources and :data:`DAQP_FLAGS` (part of the cache key of
-    the generated solvers compiled with them)."""
+    the generated solvers compiled with them; read once per process)."""
     import hashlib
 
     h = hashlib.sha256(" ".join(DAQP_FLAGS).encode())
@@ -216,6 +219,15 @@ def daqp_commands(directory: Path, compiler: str = "gcc") -> tuple[list[list[str
     return commands, tuple(objects)
 
 
+def compile_daqp_objects(directory: Path, compiler: str = "gcc") -> tuple[Path, ...]:
+    """Compile the project's DAQP sources into object files in ``directory``
+    (:func:`daqp_commands`); returns those files."""
+    commands, objects = daqp_commands(directory, compiler)
+    for cmd, obj in zip(commands, objects, strict=True):
+        _run(cmd, obj.name)
+    return objects
+
+
 def daqp_library_name(compiler: str = "gcc") -> str:
     """File name of the shared library of the project's DAQP built by ``compiler``
     (:func:`build_daqp_library`; a digest of the sources, the flags, the compiler and the
@@ -235,9 +247,7 @@ def build_daqp_library(library: Path, compiler: str = "gcc") -> None:
     of them holds one copy of DAQP's code, as with CasADi's ``libdaqp``."""
     library = Path(library)
     with tempfile.TemporaryDirectory(prefix="build-daqp-", dir=library.parent) as tmp:
-        commands, objects = daqp_commands(Path(tmp), compiler)
-        for cmd, obj in zip(commands, objects, strict=True):
-            _run(cmd, obj.name)
+        objects = compile_daqp_objects(Path(tmp), compiler)
         tmp_lib = Path(tmp) / library.name
         _run([compiler, "-shared", f"-Wl,-soname,{library.name}", *map(str, objects), "-lm",
               "-o", str(tmp_lib)], library.name)
@@ -294,9 +304,7 @@ def compile_library(source: Path, library: Path, compiler: str = "gcc",
         return
     # DAQP compiled in: its object files in a directory of this build, removed afterwards
     with tempfile.TemporaryDirectory(prefix="build-daqp-", dir=Path(library).parent) as tmp:
-        commands, objects = daqp_commands(Path(tmp), compiler)
-        for cmd, obj in zip(commands, objects, strict=True):
-            _run(cmd, obj.name)
+        objects = compile_daqp_objects(Path(tmp), compiler)
         _run(compile_command(source, library, compiler, flags, libraries, objects), Path(source).name)
 
 

@@ -843,8 +843,9 @@ class NLPProblem:
         path = root / f"{stem}{codegen.LIB_SUFFIX}"
         self.cache_file = path
         self.solver = None
+        daqp_lib = None  # what the solver links: there and loadable before it is loaded
         if s.solver.daqp == "project" and s.solver.qp_solver(s.shooting) == "daqp":
-            self._daqp_library(root)  # what the solver links: there and loadable first
+            daqp_lib = self._daqp_library(root)
         step = self._load_library(path, warn=True)
         if step is None:
             with build_lock(path):
@@ -852,7 +853,7 @@ class NLPProblem:
                 if step is None:
                     path.unlink(missing_ok=True)  # missing, or damaged
                     self.solver, plain = self._make_step(nlp, {})
-                    self._build_library(path, self.checked_step(plain))
+                    self._build_library(path, self.checked_step(plain), daqp_lib)
                     step = GeneratedStep(path, self.theta, self)
         self.step = step
         self.compiled = True
@@ -868,8 +869,10 @@ class NLPProblem:
                 logger.warning("NMPC: cached %s unreadable (%s), compiling again", path, exc)
             return None
 
-    def _build_library(self, path: Path, checked: ca.Function) -> None:
-        """Generate the C of ``checked`` and compile it into ``path`` (temporaries removed)."""
+    def _build_library(self, path: Path, checked: ca.Function, daqp_lib: Path | None) -> None:
+        """Generate the C of ``checked`` and compile it into ``path`` (temporaries removed),
+        linked against the project's DAQP library ``daqp_lib`` where it calls DAQP (None:
+        CasADi's, ``daqp="casadi"``, or no DAQP)."""
         s = self.settings
         # on the console even under a worker pool (a warning reaches stderr without any handler)
         logger.warning("NMPC: generating and compiling the %s %s solver (once per machine and "
@@ -877,9 +880,6 @@ class NLPProblem:
         t0 = time.perf_counter()
         with build_directory(path.parent) as tmp:
             src = codegen.generate_source(checked, tmp, hot_start=s.solver.hot_start)
-            daqp_lib = None
-            if s.solver.daqp == "project" and codegen.calls_daqp(src):
-                daqp_lib = self._daqp_library(path.parent)
             tmp_lib = tmp / path.name
             codegen.compile_library(src, tmp_lib, s.solver.c_compiler, daqp=s.solver.daqp,
                                     daqp_library=daqp_lib)

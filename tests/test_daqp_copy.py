@@ -35,9 +35,7 @@ class _Result(ctypes.Structure):
 def libraries(tmp_path_factory):
     """CasADi's libdaqp and the project's DAQP compiled as a shared library (its flags)."""
     out = tmp_path_factory.mktemp("daqp")
-    commands, objects = codegen.daqp_commands(out)
-    for cmd in commands:
-        codegen._run(cmd, cmd[-1])
+    objects = codegen.compile_daqp_objects(out)
     lib = out / "libproject_daqp.so"
     codegen._run(["gcc", "-shared", *map(str, objects), "-lm", "-o", str(lib)], lib.name)
     libs = {"project": ctypes.CDLL(str(lib)),
