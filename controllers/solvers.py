@@ -61,6 +61,24 @@ DEADLINE_FRACTION = 0.4
 #: Share of ``deadline_s`` an IPOPT retry may use (its ``max_wall_time``); it starts only while
 #: this much of the deadline is left.
 RETRY_SHARE = 0.75
+#: qrqp's dual-infeasibility tolerance (CasADi's default: 1e-8). qrqp tests |du|, the QP's
+#: stationarity residual, in absolute terms; on the body-row variants' QPs the gradient reaches
+#: the exact penalty's 1e6 (:data:`controllers.variants.BODY_LAMBDA_LIN`), where 1e-8 asks for
+#: 1e-14 relative accuracy on degenerate active sets (body and centre rows of one step, rows fixed
+#: by the measured state): qrqp then alternates "enforced to reduce |du|" and "dropped for
+#: regularity" up to its iteration limit (4.5 % of its QPs on a random start of nominal_circle).
+#: 1e-4 is 1e-10 of that scale and six orders below the stationarity the SQP's own scaled KKT
+#: test accepts there (about 4e2-8e2), which still decides every step (docs/design-notes.md).
+#: qrqp also weighs primal against dual error by dual_inf_tol / constr_viol_tol (1e-8 stays),
+#: so it now favours fixing the primal; it still stops only at |pr| <= 1e-8 and |du| <= 1e-4.
+QRQP_DUAL_INF_TOL = 1e-4
+#: qrqp's iteration limit per QP (CasADi's default: 1000). On the body variant's QPs the converged
+#: solves took at most 16 iterations (about 600 QPs traced, transients and IPOPT restarts
+#: included); the ones that reach the limit cycle between two working sets without progress (a
+#: row whose enforcement makes the KKT matrix singular), so a limit of about twice the longest
+#: converged solve ends them early: at 100, such a QP took 10-25 ms of a step
+#: (docs/design-notes.md).
+QRQP_MAX_ITER = 30
 #: Environment variable that switches compiled NLP functions off (``0``) by default.
 COMPILE_ENV = "CORRIDOR_NMPC_COMPILE"
 
@@ -211,8 +229,8 @@ class SolverOptions:
         if qpsol == "qrqp":
             qp_opts: dict[str, Any] = {"print_iter": False, "print_header": False,
                                        "print_info": False, "error_on_fail": False,
-                                       # bounds the rare long active-set runs in transients
-                                       "max_iter": 100}
+                                       "max_iter": QRQP_MAX_ITER,
+                                       "dual_inf_tol": QRQP_DUAL_INF_TOL}
         else:
             qp_opts = {"error_on_fail": False}
         opts = {

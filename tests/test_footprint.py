@@ -299,3 +299,41 @@ def test_ipopt_multipliers_are_made_complementary_before_they_warm_start_qrqp():
     assert g2[row] == pytest.approx(prob.ubg[row], abs=1e-12)
     _, lam_g2 = prob.complementary_multipliers(w2, P, np.ones(prob.n_w), np.ones(prob.n_g))
     assert lam_g2[row] == 1.0
+
+
+def test_qrqp_dual_tolerance_is_relative_to_the_exact_penalty(monkeypatch):
+    """qrqp's dual tolerance (controllers.solvers.QRQP_DUAL_INF_TOL, 1e-4 against CasADi's 1e-8).
+    On the body variant's degenerate QPs (gradient entries of 1e6, the exact penalty) qrqp cannot
+    reach |du| <= 1e-8: it alternates enforcing and dropping a row up to its iteration cap, the SQP
+    then ends on a zero step and the step needs an IPOPT retry. Two random starts that show it:
+    5 retries with 1e-8, 1 with the project's tolerance."""
+    import gymnasium as gym
+
+    from controllers import NMPCPolicy, solvers
+
+    opts = solvers.SolverOptions().casadi_options("multiple")
+    assert opts["qpsol"] == "qrqp"
+    assert opts["qpsol_options"]["dual_inf_tol"] == solvers.QRQP_DUAL_INF_TOL == 1e-4
+    assert opts["qpsol_options"]["max_iter"] == solvers.QRQP_MAX_ITER == 30
+    assert "dual_inf_tol" not in solvers.SolverOptions().casadi_options("single")["qpsol_options"]
+
+    def retries() -> int:
+        n = 0
+        for scenario, seed in (("nominal_circle", 2), ("recovery_line", 3)):
+            env = gym.make("CorridorTracking-v0", scenario=scenario, n_samples=201,
+                           initial_error_range=(0.12, 0.3))
+            pol = NMPCPolicy.from_env(env, variant="improved_footprint", compiled=False)
+            obs, _ = env.reset(seed=seed)
+            done = False
+            while not done:
+                action, _ = pol.predict(obs)
+                n += "; ipopt: " in pol.last_info["status"]
+                assert pol.last_info["success"]
+                obs, _, term, trunc, _ = env.step(action)
+                done = term or trunc
+            env.close()
+        return n
+
+    assert retries() <= 2
+    monkeypatch.setattr(solvers, "QRQP_DUAL_INF_TOL", 1e-8)  # CasADi's default
+    assert retries() >= 4
