@@ -70,14 +70,14 @@ RETRY_SHARE = 0.75
 #: 1e-4 is 1e-10 of that scale and six orders below the stationarity the SQP's own scaled KKT
 #: test accepts there (about 4e2-8e2), which still decides every step (docs/design-notes.md).
 #: qrqp also weighs primal against dual error by dual_inf_tol / constr_viol_tol (1e-8 stays),
-#: so it now favours fixing the primal; it still stops only at |pr| <= 1e-8 and |du| <= 1e-4.
+#: so it now favours fixing the primal; its convergence test is |pr| <= 1e-8 and |du| <= 1e-4.
 QRQP_DUAL_INF_TOL = 1e-4
 #: qrqp's iteration limit per QP (CasADi's default: 1000). On the body variant's QPs the converged
 #: solves took at most 16 iterations (about 600 QPs traced, transients and IPOPT restarts
 #: included); the ones that reach the limit cycle between two working sets without progress (a
 #: row whose enforcement makes the KKT matrix singular), so a limit of about twice the longest
-#: converged solve ends them early: at 100, such a QP took 10-25 ms of a step
-#: (docs/design-notes.md).
+#: converged solve ends them early: at 100, such a QP made a one-iteration SQP step of
+#: hardware_circle take 22-31 ms (docs/design-notes.md).
 QRQP_MAX_ITER = 30
 #: Environment variable that switches compiled NLP functions off (``0``) by default.
 COMPILE_ENV = "CORRIDOR_NMPC_COMPILE"
