@@ -25,13 +25,17 @@ process). Calls on one library are not thread-safe: its working memory is static
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
+import hashlib
 import logging
 import os
+import platform
 import subprocess
 import sys
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -167,8 +171,6 @@ _HOT_SOLVE = """  daqp_solve(&d->res,&d->work);
 
 def hot_start_signature() -> str:
     """A digest of the hot-start patch (part of the cache key of the generated solvers)."""
-    import hashlib
-
     return hashlib.sha256("\0".join((_HOT_HELPERS, _HOT_SETUP, _HOT_SOLVE)).encode()).hexdigest()[:16]
 
 
@@ -192,8 +194,6 @@ def hot_start_daqp(source: str) -> str:
 def daqp_signature() -> str:
     """A digest of the project's DAQP sources and :data:`DAQP_FLAGS` (part of the cache key of
     the generated solvers compiled with them; read once per process)."""
-    import hashlib
-
     h = hashlib.sha256(" ".join(DAQP_FLAGS).encode())
     for path in sorted(DAQP_DIRECTORY.rglob("*")):
         if path.suffix in (".c", ".h"):
@@ -228,13 +228,18 @@ def compile_daqp_objects(directory: Path, compiler: str = "gcc") -> tuple[Path, 
     return objects
 
 
+@contextlib.contextmanager
+def _daqp_objects(parent: Path, compiler: str) -> Iterator[tuple[Path, ...]]:
+    """The project's DAQP compiled into object files in a temporary directory under ``parent``
+    (:func:`compile_daqp_objects`), removed on exit."""
+    with tempfile.TemporaryDirectory(prefix="build-daqp-", dir=parent) as tmp:
+        yield compile_daqp_objects(Path(tmp), compiler)
+
+
 def daqp_library_name(compiler: str = "gcc") -> str:
     """File name of the shared library of the project's DAQP built by ``compiler``
     (:func:`build_daqp_library`; a digest of the sources, the flags, the compiler and the
     machine in the name, as in the solvers' cache key)."""
-    import hashlib
-    import platform
-
     key = f"{daqp_signature()} {compiler} {platform.machine()} {platform.system()}"
     digest = hashlib.sha256(key.encode()).hexdigest()[:16]
     return f"{DAQP_LIBRARY_PREFIX}{digest}{LIB_SUFFIX}"
@@ -246,9 +251,8 @@ def build_daqp_library(library: Path, compiler: str = "gcc") -> None:
     of one cache link this one library (:func:`compile_library`), so a process that runs several
     of them holds one copy of DAQP's code, as with CasADi's ``libdaqp``."""
     library = Path(library)
-    with tempfile.TemporaryDirectory(prefix="build-daqp-", dir=library.parent) as tmp:
-        objects = compile_daqp_objects(Path(tmp), compiler)
-        tmp_lib = Path(tmp) / library.name
+    with _daqp_objects(library.parent, compiler) as objects:
+        tmp_lib = objects[0].parent / library.name
         _run([compiler, "-shared", f"-Wl,-soname,{library.name}", *map(str, objects), "-lm",
               "-o", str(tmp_lib)], library.name)
         os.replace(tmp_lib, library)
@@ -295,17 +299,17 @@ def compile_library(source: Path, library: Path, compiler: str = "gcc",
     RuntimeError with the compiler's message on failure."""
     if daqp not in DAQP_BUILDS:
         raise ValueError(f"daqp must be one of {DAQP_BUILDS}, got {daqp!r}")
-    project = daqp == "project" and calls_daqp(source)
-    if project:
-        libraries = tuple(name for name in libraries if name != "daqp")
-    if not project or daqp_library is not None:
-        objects = (Path(daqp_library),) if project else ()
-        _run(compile_command(source, library, compiler, flags, libraries, objects), Path(source).name)
+    what = Path(source).name
+    if daqp == "casadi" or not calls_daqp(source):
+        _run(compile_command(source, library, compiler, flags, libraries), what)
+        return
+    libraries = tuple(name for name in libraries if name != "daqp")
+    if daqp_library is not None:
+        _run(compile_command(source, library, compiler, flags, libraries, (Path(daqp_library),)), what)
         return
     # DAQP compiled in: its object files in a directory of this build, removed afterwards
-    with tempfile.TemporaryDirectory(prefix="build-daqp-", dir=Path(library).parent) as tmp:
-        objects = compile_daqp_objects(Path(tmp), compiler)
-        _run(compile_command(source, library, compiler, flags, libraries, objects), Path(source).name)
+    with _daqp_objects(Path(library).parent, compiler) as objects:
+        _run(compile_command(source, library, compiler, flags, libraries, objects), what)
 
 
 class GeneratedFunction:

@@ -34,10 +34,8 @@ class _Result(ctypes.Structure):
 @pytest.fixture(scope="module")
 def libraries(tmp_path_factory):
     """CasADi's libdaqp and the project's DAQP compiled as a shared library (its flags)."""
-    out = tmp_path_factory.mktemp("daqp")
-    objects = codegen.compile_daqp_objects(out)
-    lib = out / "libproject_daqp.so"
-    codegen._run(["gcc", "-shared", *map(str, objects), "-lm", "-o", str(lib)], lib.name)
+    lib = tmp_path_factory.mktemp("daqp") / "libproject_daqp.so"
+    codegen.build_daqp_library(lib)
     libs = {"project": ctypes.CDLL(str(lib)),
             "casadi": ctypes.CDLL(str(codegen.casadi_directory() / "libdaqp.so"))}
     for handle in libs.values():
