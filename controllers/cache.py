@@ -5,23 +5,37 @@ The cache holds compiled code that the controllers load and run: ``$CORRIDOR_NMP
 can write to is refused (the controllers then use their uncompiled functions): load only code you
 trust. Builds take an exclusive file lock per artifact, so that one process compiles while the
 others wait and then load its result; each build runs in a temporary directory of its own that is
-removed afterwards. ``corridor-nmpc cache info|clear`` shows and empties the cache.
+removed afterwards, and its files are renamed into place. ``corridor-nmpc cache info|clear`` shows
+(and verifies) and empties the cache.
+
+Every artifact is checked before it is loaded (:func:`load_or_build`, the one load-or-build of
+every compiled path): its manifest ``<artifact>.sha256`` (:func:`write_manifest`, written after the
+artifact and every file its loader pulls in with it are complete) lists those files with their
+sizes and SHA-256 digests. A missing manifest or a file that does not match it (truncated by a
+full disk or a killed copy, overwritten, built elsewhere) is never loaded: it is built again, with
+a one-line warning. Loading a damaged shared library can kill the process (a truncated file maps
+pages past its end: SIGBUS), which is why the check comes before the loader.
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
+import json
 import logging
 import os
 import shutil
 import stat
 import tempfile
-from collections.abc import Iterator
+import threading
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
+from typing import TypeVar
 
-__all__ = ["CACHE_ENV", "DAQP_LIBRARY_PREFIX", "UnsafeCacheError", "cache_dir", "check_cache_dir",
-           "build_lock", "build_directory", "cache_entries", "cache_libraries", "clear_cache"]
+__all__ = ["CACHE_ENV", "DAQP_LIBRARY_PREFIX", "MANIFEST_SUFFIX", "UnsafeCacheError", "cache_dir",
+           "check_cache_dir", "build_lock", "build_directory", "cache_entries", "cache_libraries",
+           "clear_cache", "load_or_build", "manifest_path", "verify_artifact", "write_manifest"]
 
 logger = logging.getLogger(__name__)
 
@@ -34,6 +48,12 @@ SUFFIXES = (SUFFIX, ".so")
 #: Name prefix of the shared DAQP library that the generated solvers of a cache link
 #: (``controllers.codegen.build_daqp_library``): support code, not an artifact of its own.
 DAQP_LIBRARY_PREFIX = "libcorridor_daqp_"
+#: Suffix of an artifact's manifest (its files, sizes and SHA-256 digests), next to it.
+MANIFEST_SUFFIX = ".sha256"
+#: Version of the manifest's format.
+_MANIFEST_FORMAT = 1
+
+T = TypeVar("T")
 
 
 class UnsafeCacheError(RuntimeError):
@@ -120,10 +140,164 @@ def clear_cache(path: Path | None = None) -> int:
         return 0
     freed = 0
     for p in path.iterdir():
-        if p.is_file() and p.name.endswith((*SUFFIXES, ".lock", ".tmp", ".so.json")):
+        if p.is_file() and p.name.endswith((*SUFFIXES, ".lock", ".tmp", ".so.json", MANIFEST_SUFFIX)):
             freed += p.stat().st_size
             p.unlink()
         elif p.is_dir() and (p.name.startswith("build") or p.name.endswith(".d")):
             freed += sum(f.stat().st_size for f in p.rglob("*") if f.is_file())
             shutil.rmtree(p, ignore_errors=True)
     return freed
+
+
+# ---------------------------------------------------------------------- integrity
+def manifest_path(artifact: Path) -> Path:
+    """The manifest of ``artifact``: ``<artifact>.sha256`` next to it."""
+    artifact = Path(artifact)
+    return artifact.with_name(artifact.name + MANIFEST_SUFFIX)
+
+
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in its directory and a rename."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def write_manifest(artifact: Path, companions: Iterable[Path] = (), pinned: bool = False) -> Path:
+    """Write the manifest of ``artifact`` and of the ``companions`` its loader pulls in with it
+    (paths relative to the artifact's directory); call it once they are complete and in place.
+    ``pinned``: the artifact refers to its companions by absolute path (a saved CasADi function
+    linking its libraries), so it is valid only in this directory. Returns the manifest's path."""
+    artifact = Path(artifact)
+    root = artifact.parent
+    files = {}
+    for f in (artifact, *companions):
+        f = Path(f)
+        files[f.relative_to(root).as_posix()] = [f.stat().st_size, _digest(f)]
+    data: dict[str, object] = {"format": _MANIFEST_FORMAT, "files": files}
+    if pinned:
+        data["directory"] = str(root.resolve())
+    path = manifest_path(artifact)
+    _atomic_write(path, json.dumps(data, sort_keys=True) + "\n")
+    _verified.pop(str(artifact), None)
+    return path
+
+
+#: Artifacts verified in this process: path -> the (inode, size, mtime) of each of its files
+#: then, so that a file is hashed again only when it changed.
+_verified: dict[str, tuple[tuple[int, int, int], ...]] = {}
+_verified_lock = threading.Lock()
+
+
+def _signature(files: Iterable[Path]) -> tuple[tuple[int, int, int], ...]:
+    out = []
+    for f in files:
+        st = os.stat(f)
+        out.append((st.st_ino, st.st_size, st.st_mtime_ns))
+    return tuple(out)
+
+
+def verify_artifact(artifact: Path) -> str | None:
+    """None when ``artifact`` and every file of its manifest are there and match it, else why
+    not (one line): missing, no manifest, unreadable manifest, a file missing, of another size or
+    with another digest."""
+    artifact = Path(artifact)
+    if not artifact.is_file():
+        return "missing"
+    mpath = manifest_path(artifact)
+    if not mpath.is_file():
+        return "no manifest (an incomplete build, an earlier version's, or not the cache's)"
+    try:
+        data = json.loads(mpath.read_text())
+        files = data["files"]
+        if data.get("format") != _MANIFEST_FORMAT or not isinstance(files, dict) or not files:
+            raise ValueError("unknown format")
+        entries = [(artifact.parent / name, int(size), str(digest)) for name, (size, digest) in files.items()]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        return f"unreadable manifest ({exc})"
+    if artifact.name not in files:
+        return "the manifest does not list the artifact"
+    pinned = data.get("directory")
+    if pinned is not None and pinned != str(artifact.parent.resolve()):
+        return f"moved from {pinned} (it links the libraries there by absolute path)"
+    paths = [p for p, _, _ in entries]
+    try:
+        signature = _signature(paths)
+    except OSError as exc:
+        return f"a file is missing ({Path(exc.filename).name if exc.filename else exc})"
+    key = str(artifact)
+    with _verified_lock:
+        if _verified.get(key) == signature:
+            return None
+    for (path, size, digest), (_, actual, _) in zip(entries, signature, strict=True):
+        if actual != size:
+            return f"{path.name}: {actual} bytes, built as {size} (truncated or overwritten)"
+        if _digest(path) != digest:
+            return f"{path.name}: its content differs from the build's (corrupted or foreign)"
+    with _verified_lock:
+        _verified[key] = signature
+    return None
+
+
+def _remove_artifact(artifact: Path, companions: Iterable[Path]) -> None:
+    """Remove an artifact, its manifest and its companions (files or directories)."""
+    for p in (artifact, manifest_path(artifact), *companions):
+        p = Path(p)
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
+    _verified.pop(str(artifact), None)
+
+
+def load_or_build(artifact: Path, build: Callable[[Path], Iterable[Path]], load: Callable[[Path], T],
+                  companions: Iterable[Path] = (), pinned: bool = False) -> tuple[T, bool]:
+    """Load ``artifact`` after checking it against its manifest, or build it (under its build
+    lock: another process building it meanwhile is waited for, then loaded) and load that.
+
+    ``build(artifact)`` writes the artifact (through a temporary name and a rename) and returns
+    the files its loader pulls in with it, for the manifest; ``load(artifact)`` returns the loaded
+    object (an OSError or RuntimeError from it: damaged, built again once). ``companions``: what to
+    remove with a damaged artifact (e.g. its library directory); ``pinned``: see
+    :func:`write_manifest`. A damaged artifact is reported in one warning line naming it and why.
+    Returns ``(loaded, built by this call)``."""
+    artifact = Path(artifact)
+    if verify_artifact(artifact) is None:
+        try:
+            return load(artifact), False
+        except (OSError, RuntimeError):
+            pass  # judged again under the lock, then built again
+    with build_lock(artifact):
+        again = verify_artifact(artifact)  # built by another process while this one waited?
+        if again is None:
+            try:
+                return load(artifact), False
+            except (OSError, RuntimeError) as exc:
+                again = f"not loadable ({_first_line(exc)})"
+        if artifact.exists() or manifest_path(artifact).exists():
+            logger.warning("NMPC: cached %s is damaged (%s): building it again", artifact.name, again)
+        _remove_artifact(artifact, companions)
+        files = list(build(artifact))
+        write_manifest(artifact, files, pinned=pinned)
+        return load(artifact), True
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc)
+    return text.splitlines()[0] if text else type(exc).__name__

@@ -19,8 +19,18 @@ shifted multipliers of the previous step); the patched call marks the bounds and
 active as DAQP's initial working set, and solves from the empty one again when that set is
 overdetermined or the solve does not end optimal.
 
+Threads (:func:`thread_local_memory`, applied to every generated source): CasADi's generated code
+keeps the working memory of the solver and of its QP solver in static arrays with
+``CASADI_MAX_NUM_THREADS`` (1) slots, handed out by ``*_checkout`` functions without a lock, and
+ctypes releases the GIL during the call: two threads in one library took the same slot (wrong
+results) or found none (the call returned 1). The patched source declares those arrays and their
+counters thread-local, so each thread has its own slots and calls from several threads run in
+parallel; the rest of each call's memory is the caller's (:class:`GeneratedFunction`'s buffers).
+Where the patch does not apply (another CasADi's code), :class:`GeneratedFunction` holds a lock of
+its library around each call instead.
+
 The library is loaded with ``ctypes`` only (never also through ``casadi.external`` in the same
-process). Calls on one library are not thread-safe: its working memory is static.
+process).
 """
 
 from __future__ import annotations
@@ -32,9 +42,11 @@ import hashlib
 import logging
 import os
 import platform
+import re
 import subprocess
 import sys
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -50,7 +62,7 @@ __all__ = ["CODEGEN_FLAGS", "DAQP_DIRECTORY", "DAQP_FLAGS", "LIB_SUFFIX",
            "compile_daqp_objects", "compile_library", "daqp_commands", "daqp_library_name",
            "daqp_signature",
            "generate_source", "GeneratedFunction", "hot_start_daqp", "hot_start_signature",
-           "supported"]
+           "supported", "thread_local_memory", "thread_signature", "THREAD_SAFE_MARK"]
 
 logger = logging.getLogger(__name__)
 
@@ -66,6 +78,8 @@ DAQP_DIRECTORY = Path(__file__).resolve().parent / "daqp"
 #: which some targets contract by default): the rounding of a build of DAQP without fused
 #: multiply-add, which is what CasADi's ``libdaqp`` is on x86-64.
 DAQP_FLAGS = ("-O3", "-ffp-contract=off")
+#: Bump when the DAQP library's build or its cache entry changes (2: with a manifest).
+_DAQP_LIBRARY_FORMAT = 2
 #: What a source that calls DAQP includes (CasADi's generated DAQP interface).
 _DAQP_INCLUDE = "#include <daqp/api.h>"
 
@@ -95,14 +109,70 @@ def generate_source(function: ca.Function, directory: Path, name: str | None = N
     cg.add(function)
     cg.generate(str(directory) + os.sep)
     source = directory / f"{stem}.c"
-    if hot_start:
-        text = source.read_text()
-        if _DAQP_SOLVE in text:
-            try:
-                source.write_text(hot_start_daqp(text))
-            except ValueError as exc:
-                logger.warning("NMPC: DAQP keeps its cold start (%s)", exc)
+    text = source.read_text()
+    try:
+        text = thread_local_memory(text)
+    except ValueError as exc:
+        logger.warning("NMPC: the generated solver's memory stays static (%s): its calls are "
+                       "serialised by a lock", exc)
+    if hot_start and _DAQP_SOLVE in text:
+        try:
+            text = hot_start_daqp(text)
+        except ValueError as exc:
+            logger.warning("NMPC: DAQP keeps its cold start (%s)", exc)
+    source.write_text(text)
     return source
+
+
+#: A line of the patched source: a library built from it may be called from several threads
+#: (``GeneratedFunction`` looks for its symbol).
+THREAD_SAFE_MARK = "corridor_thread_local_memory"
+# CasADi 3.8's static working memory of a function with memory (casadi/core/code_generator.cpp),
+# four declarations per such function; nothing else in the generated code is static and mutable
+_MEMORY_DECLARATIONS = (
+    re.compile(r"^static int (casadi_f\d+)_mem_counter = 0;$", re.M),
+    re.compile(r"^static int (casadi_f\d+)_unused_stack_counter = -1;$", re.M),
+    re.compile(r"^static int (casadi_f\d+)_unused_stack\[CASADI_MAX_NUM_THREADS\];$", re.M),
+    re.compile(r"^static struct \w+ (casadi_f\d+)_mem\[CASADI_MAX_NUM_THREADS\];$", re.M),
+)
+_REF_COUNTER = re.compile(r"^static int casadi_f\d+_ref_counter = 0;$", re.M)
+# any other file-scope static that is not const data or a function
+_OTHER_STATIC = re.compile(r"^static (?!const\b)(?!CORRIDOR_THREAD_LOCAL\b)[^(=]*(=|;)", re.M)
+_MAX_THREADS = "#ifndef CASADI_MAX_NUM_THREADS\n#define CASADI_MAX_NUM_THREADS 1\n#endif\n"
+_THREAD_LOCAL_HEADER = """
+/* corridor-nmpc: the working memory of the functions with memory (the solver's, the QP
+   solver's) is per thread: each thread checks out its own slots, so calls from several threads
+   do not share them. -DCORRIDOR_THREAD_LOCAL= gives CasADi's process-wide static memory. */
+#ifndef CORRIDOR_THREAD_LOCAL
+#define CORRIDOR_THREAD_LOCAL _Thread_local
+#endif
+int corridor_thread_local_memory(void) { return 1; }
+"""
+
+
+def thread_signature() -> str:
+    """A digest of the thread-local memory patch (part of the cache key of the generated solvers)."""
+    parts = [r.pattern for r in _MEMORY_DECLARATIONS] + [_THREAD_LOCAL_HEADER]
+    return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
+
+
+def thread_local_memory(source: str) -> str:
+    """``source`` (CasADi-generated C) with the static working memory of its functions with
+    memory made thread-local (module doc); ValueError when the code is not the form this patch
+    knows (another CasADi version, or another static it does not handle)."""
+    names = [sorted(m.group(1) for m in r.finditer(source)) for r in _MEMORY_DECLARATIONS]
+    if any(n != names[0] for n in names[1:]):
+        raise ValueError("the generated memory declarations differ from CasADi 3.8's")
+    if source.count(_MAX_THREADS) != 1:
+        raise ValueError("no CASADI_MAX_NUM_THREADS default in the generated code")
+    for r in _MEMORY_DECLARATIONS:
+        source = r.sub(lambda m: m.group(0).replace("static ", "static CORRIDOR_THREAD_LOCAL ", 1), source)
+    rest = _REF_COUNTER.sub("", source)
+    other = _OTHER_STATIC.search(rest)
+    if other is not None:
+        raise ValueError(f"a static the patch does not handle: {other.group(0)[:60]!r}")
+    at = source.index(_MAX_THREADS) + len(_MAX_THREADS)
+    return source[:at] + _THREAD_LOCAL_HEADER + source[at:]
 
 
 # CasADi 3.8's generated DAQP call (casadi/core/runtime/casadi_daqp.hpp), the lines the hot start
@@ -240,7 +310,7 @@ def daqp_library_name(compiler: str = "gcc") -> str:
     """File name of the shared library of the project's DAQP built by ``compiler``
     (:func:`build_daqp_library`; a digest of the sources, the flags, the compiler and the
     machine in the name, as in the solvers' cache key)."""
-    key = f"{daqp_signature()} {compiler} {platform.machine()} {platform.system()}"
+    key = f"{daqp_signature()} {compiler} {platform.machine()} {platform.system()} {_DAQP_LIBRARY_FORMAT}"
     digest = hashlib.sha256(key.encode()).hexdigest()[:16]
     return f"{DAQP_LIBRARY_PREFIX}{digest}{LIB_SUFFIX}"
 
@@ -312,12 +382,22 @@ def compile_library(source: Path, library: Path, compiler: str = "gcc",
         _run(compile_command(source, library, compiler, flags, libraries, objects), what)
 
 
+#: Serialises what the generated code's reference counts and checkouts do at load and unload
+#: (they are not atomic, and ctypes releases the GIL during each call).
+_LOAD_LOCK = threading.Lock()
+#: One lock per library whose memory is static (no thread-local patch): held around each call.
+_CALL_LOCKS: dict[str, threading.Lock] = {}
+
+
 class GeneratedFunction:
     """A generated CasADi function in a shared library, called through ctypes.
 
     Dense inputs and outputs live in persistent numpy arrays (``inputs``, ``outputs``); a call
     reads the inputs and writes the outputs in place and returns the C function's return code
-    (0: no error)."""
+    (0: no error). The working arrays are this object's own; the library's internal working
+    memory is per thread where the library was built with :func:`thread_local_memory`
+    (``thread_safe``), otherwise a lock of the library is held around each call. One object is
+    called by one thread at a time (its buffers are its own)."""
 
     def __init__(self, library: str | Path, name: str) -> None:
         self.library = Path(library)
@@ -354,11 +434,19 @@ class GeneratedFunction:
             self._arg[i] = a.ctypes.data
         for i, r in enumerate(self.outputs):
             self._res[i] = r.ctypes.data
-        lib[f"{name}_incref"]()
+        #: True when the library keeps its internal working memory per thread.
+        self.thread_safe = hasattr(lib, THREAD_SAFE_MARK)
         checkout = lib[f"{name}_checkout"]
         checkout.restype = ctypes.c_int
-        self._mem = int(checkout())
+        with _LOAD_LOCK:
+            lib[f"{name}_incref"]()
+            self._mem = int(checkout())
+            self._lock = None if self.thread_safe else _CALL_LOCKS.setdefault(
+                str(self.library.resolve()), threading.Lock())
         if self._mem < 0:
+            with _LOAD_LOCK:
+                lib[f"{name}_decref"]()
+            self._lib = None
             raise OSError(f"{self.library.name}: no free working memory for {name}")
         call = lib[name]
         call.restype = ctypes.c_int
@@ -370,14 +458,18 @@ class GeneratedFunction:
 
     def __call__(self) -> int:
         """Evaluate with the current ``inputs``; returns the C return code."""
-        return int(self._call(*self._call_args))
+        if self._lock is None:
+            return int(self._call(*self._call_args))
+        with self._lock:
+            return int(self._call(*self._call_args))
 
     def __del__(self) -> None:
         lib = getattr(self, "_lib", None)
         if lib is None:
             return
         try:
-            lib[f"{self.name}_release"](self._mem)
-            lib[f"{self.name}_decref"]()
+            with _LOAD_LOCK:
+                lib[f"{self.name}_release"](self._mem)
+                lib[f"{self.name}_decref"]()
         except Exception:  # noqa: BLE001 - interpreter shutdown
             pass

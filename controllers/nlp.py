@@ -53,6 +53,7 @@ import math
 import os
 import platform
 import shutil
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -63,9 +64,10 @@ import casadi as ca
 import numpy as np
 
 from controllers import codegen
-from controllers.cache import CACHE_ENV, build_directory, build_lock, cache_dir, check_cache_dir  # noqa: F401 (CACHE_ENV, cache_dir: the cache's names, re-exported)
+from controllers.cache import CACHE_ENV, build_directory, cache_dir, check_cache_dir, load_or_build  # noqa: F401 (CACHE_ENV, cache_dir: the cache's names, re-exported)
 from controllers.cache import SUFFIX as CACHE_SUFFIX
 from controllers.nmpc_settings import NMPCSettings
+from controllers.solvers import BUILD_LOCK, IPOPT_LOCK
 from controllers.variants import BODY_EDGE_POINTS, BODY_LAMBDA_LIN, BODY_MARGIN, CentreRows  # noqa: F401 (the body constants, documented in the module doc)
 from corridor_env.dynamics import ACTION_DIM, STATE_DIM, euler_step, inverse_dynamics, step
 from corridor_env.footprint import aisle_offset, body_points
@@ -106,7 +108,7 @@ JIT_FLAGS = ("-O1",)
 #: soft variants from N = 41 are not.
 JIT_MAX_INSTRUCTIONS = 30000
 #: Bump when the cached files' layout changes.
-_CACHE_FORMAT = 6
+_CACHE_FORMAT = 7
 
 logger = logging.getLogger(__name__)
 
@@ -167,15 +169,19 @@ class StepCall:
     conversion per call.
     """
 
-    def __init__(self, function: ca.Function, theta: np.ndarray) -> None:
+    def __init__(self, function: ca.Function, theta: np.ndarray,
+                 lock: threading.Lock | None = None) -> None:
         self.function = function
         self.theta = theta
         self._buffer: Any = None
+        #: held around each call when the solver is not thread-safe (IPOPT: ``IPOPT_LOCK``)
+        self.lock = lock
 
     def __call__(self, x0: Any, P: Any, lam_x0: Any, lam_g0: Any) -> Any:
         self._stats_from_buffer = False
-        return self.function(x0, np.concatenate([np.asarray(P, dtype=np.float64).ravel(), self.theta]),
-                             lam_x0, lam_g0)
+        with self.lock or contextlib.nullcontext():
+            return self.function(x0, np.concatenate([np.asarray(P, dtype=np.float64).ravel(),
+                                                     self.theta]), lam_x0, lam_g0)
 
     def numpy(self, x0: np.ndarray, P: np.ndarray, lam_x0: np.ndarray, lam_g0: np.ndarray) -> np.ndarray:
         """One call through the function's buffer; returns a new array of the outputs."""
@@ -195,7 +201,11 @@ class StepCall:
         ins[1][n_p:] = self.theta
         ins[2][:] = lam_x0
         ins[3][:] = lam_g0
-        trigger()
+        if self.lock is None:
+            trigger()
+        else:
+            with self.lock:
+                trigger()
         self._stats_from_buffer = True
         return out.copy()
 
@@ -207,7 +217,12 @@ class StepCall:
 
     def __getstate__(self) -> dict[str, Any]:
         return {"function": self.function, "theta": self.theta, "_buffer": None,
-                "_stats_from_buffer": False}
+                "_stats_from_buffer": False, "ipopt": self.lock is IPOPT_LOCK}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        ipopt = state.pop("ipopt", False)
+        self.__dict__.update(state)
+        self.lock = IPOPT_LOCK if ipopt else None
 
 
 class GeneratedStep:
@@ -288,17 +303,6 @@ class GeneratedStep:
         self.theta = self._theta
 
 
-def _loadable(library: Path) -> bool:
-    """True when the shared library ``library`` exists and the dynamic loader accepts it."""
-    if not library.is_file():
-        return False
-    try:
-        ctypes.CDLL(str(library))
-    except OSError:
-        return False
-    return True
-
-
 def _read_only(values: Any) -> np.ndarray:
     """A read-only float64 copy of ``values``: runtime parameters ``theta`` are replaced, never
     written in place (an in-place write would not reach a generated solver's input buffer)."""
@@ -355,13 +359,14 @@ class NLPProblem:
         self._tol = s.solver.tol
         self.N = s.horizon
         self.n_p = STATE_DIM + (self.N + 1) * ROW
-        self._theta = ca.SX.sym("theta", N_THETA)
-        self.theta = _read_only(scenario_parameters(s))  # replaced by set_torque_bounds
-        self._variables()
-        self._predict_states()
-        J = self._cost()
-        self._lateral_errors()
-        self._build(J, self._corridor())
+        with BUILD_LOCK:  # CasADi's symbolic construction is not thread-safe
+            self._theta = ca.SX.sym("theta", N_THETA)
+            self.theta = _read_only(scenario_parameters(s))  # replaced by set_torque_bounds
+            self._variables()
+            self._predict_states()
+            J = self._cost()
+            self._lateral_errors()
+            self._build(J, self._corridor())
 
     # ------------------------------------------------------------------ formulation
     def _variables(self) -> None:
@@ -784,7 +789,7 @@ class NLPProblem:
                     logger.warning("NMPC: compiled NLP functions unavailable (%s); using "
                                    "uncompiled ones", str(exc).splitlines()[0] if str(exc) else exc)
         self.solver, fn = self._make_step(nlp, {})
-        self.step = StepCall(fn, self.theta)
+        self.step = StepCall(fn, self.theta, IPOPT_LOCK if s.solver.name == "ipopt" else None)
 
     def _make_step(self, nlp: dict[str, Any], jit: dict[str, Any]
                    ) -> tuple[ca.Function, ca.Function]:
@@ -835,39 +840,26 @@ class NLPProblem:
 
     def _generated_step(self, nlp: dict[str, Any]) -> None:
         """The whole solver call as generated C (:class:`GeneratedStep`), loaded from the cache
-        or generated, compiled and stored (one process at a time per artifact: the others wait
-        on its lock, then load it). The uncompiled solver is built only to generate the C."""
+        after its manifest check, or generated, compiled and stored (``controllers.cache.
+        load_or_build``: one process at a time per artifact, the others wait on its lock, then
+        load it). The uncompiled solver is built only to generate the C."""
         s = self.settings
         root = check_cache_dir()
         stem = f"nmpc_{s.solver.name}_gen_{self._cache_key(nlp)}"
         path = root / f"{stem}{codegen.LIB_SUFFIX}"
         self.cache_file = path
         self.solver = None
-        daqp_lib = None  # what the solver links: there and loadable before it is loaded
+        daqp_lib = None  # what the solver links: checked (and built) before the solver is loaded
         if s.solver.daqp == "project" and s.solver.qp_solver(s.shooting) == "daqp":
             daqp_lib = self._daqp_library(root)
-        step = self._load_library(path, warn=True)
-        if step is None:
-            with build_lock(path):
-                step = self._load_library(path)  # built by another process while this one waited
-                if step is None:
-                    path.unlink(missing_ok=True)  # missing, or damaged
-                    self.solver, plain = self._make_step(nlp, {})
-                    self._build_library(path, self.checked_step(plain), daqp_lib)
-                    step = GeneratedStep(path, self.theta, self)
-        self.step = step
-        self.compiled = True
 
-    def _load_library(self, path: Path, warn: bool = False) -> GeneratedStep | None:
-        """The cached generated solver, or None (missing, or not loadable: built again)."""
-        if not path.is_file():
-            return None
-        try:
-            return GeneratedStep(path, self.theta, self)
-        except OSError as exc:  # a damaged library
-            if warn:
-                logger.warning("NMPC: cached %s unreadable (%s), compiling again", path, exc)
-            return None
+        def build(target: Path) -> list[Path]:
+            self.solver, plain = self._make_step(nlp, {})
+            self._build_library(target, self.checked_step(plain), daqp_lib)
+            return []
+
+        self.step, self.built = load_or_build(path, build, lambda p: GeneratedStep(p, self.theta, self))
+        self.compiled = True
 
     def _build_library(self, path: Path, checked: ca.Function, daqp_lib: Path | None) -> None:
         """Generate the C of ``checked`` and compile it into ``path`` (temporaries removed),
@@ -886,7 +878,6 @@ class NLPProblem:
             os.replace(tmp_lib, path)
         seconds = time.perf_counter() - t0
         logger.warning("NMPC: compiled the %s %s solver in %.1f s", s.name, s.solver.name, seconds)
-        self.built = True
         about = {"built_for": s.name, "solver": s.solver.name, "shooting": s.shooting,
                  "horizon": self.N, "casadi": ca.__version__, "compile_s": round(seconds, 1)}
         try:  # what the artifact is, for `corridor-nmpc cache info` (not read back as code)
@@ -896,17 +887,16 @@ class NLPProblem:
 
     def _daqp_library(self, root: Path) -> Path:
         """The project's DAQP as one shared library in the cache ``root``, built once (under
-        its lock) and built again when it is missing or cannot be loaded; every generated
-        solver of the cache links it."""
+        its lock) and built again when it is missing or damaged (its manifest check); every
+        generated solver of the cache links it."""
         cc = self.settings.solver.c_compiler
         lib = root / codegen.daqp_library_name(cc)
-        if not _loadable(lib):
-            with build_lock(lib):
-                if not _loadable(lib):  # not built by another process meanwhile
-                    if lib.is_file():
-                        logger.warning("NMPC: cached %s unreadable, building it again", lib)
-                    lib.unlink(missing_ok=True)
-                    codegen.build_daqp_library(lib, cc)
+
+        def build(target: Path) -> list[Path]:
+            codegen.build_daqp_library(target, cc)
+            return []
+
+        load_or_build(lib, build, lambda p: ctypes.CDLL(str(p)))
         return lib
 
     def _cache_key(self, nlp: dict[str, Any]) -> str:
@@ -930,6 +920,8 @@ class NLPProblem:
         hot = f"hot start {codegen.hot_start_signature()}" if solver.hot_start else "cold start"
         if generated and solver.daqp == "project":  # compiled into the library
             hot += f"; daqp {codegen.daqp_signature()}"
+        if generated:
+            hot += f"; threads {codegen.thread_signature()}"
         for part in (str(_CACHE_FORMAT), ca.__version__, platform.machine(), platform.system(),
                      s.solver.c_compiler, " ".join(flags), repr(solver), hot, s.shooting,
                      repr(sorted(solver.casadi_options(s.shooting).items())), hessian,
@@ -939,40 +931,38 @@ class NLPProblem:
         return h.hexdigest()[:24]
 
     def _compiled_step(self, nlp: dict[str, Any]) -> None:
-        """Load the compiled step function from the cache, or compile and store it (one process
-        at a time per artifact: the others wait on its lock, then load it)."""
+        """Load the compiled step function from the cache after its manifest check (the saved
+        function and the libraries it links), or compile and store it (``controllers.cache.
+        load_or_build``: one process at a time per artifact, the others wait on its lock)."""
         s = self.settings
         root = check_cache_dir()
         # named by the mode and the key, not the variant: variants that differ only in runtime
         # parameters (the soft variants' penalty constants) share one artifact
         stem = f"nmpc_{s.solver.name}_{self._cache_key(nlp)}"
         path = root / f"{stem}{CACHE_SUFFIX}"
+        libdir = root / f"{stem}.d"
         self.cache_file = path
-        loaded = self._load(path)
-        if loaded is None:
-            with build_lock(path):
-                loaded = self._load(path)  # built by another process while this one waited
-                if loaded is None:
-                    loaded = self._build_artifact(path, root / f"{stem}.d", nlp)
-        self.step = StepCall(loaded, self.theta)
+
+        def build(target: Path) -> list[Path]:  # the libraries the saved function links
+            self._build_artifact(target, libdir, nlp)
+            return sorted(libdir.glob(f"*{codegen.LIB_SUFFIX}"))
+
+        def load(target: Path) -> ca.Function:
+            try:
+                return ca.Function.load(str(target))
+            except Exception as exc:  # noqa: BLE001 - CasADi raises plain exceptions
+                raise RuntimeError(str(exc)) from None
+
+        fn, self.built = load_or_build(path, build, load, companions=(libdir,), pinned=True)
+        if not self.built:
+            self.solver = None
+        self.step = StepCall(fn, self.theta)
         self.compiled = True
 
-    def _load(self, path: Path) -> ca.Function | None:
-        """The cached step function, or None (missing, or unreadable: rebuilt)."""
-        if not path.is_file():
-            return None
-        try:
-            fn = ca.Function.load(str(path))
-        except Exception as exc:  # noqa: BLE001 - a corrupt or stale file: rebuild it
-            logger.warning("NMPC: cached %s unreadable (%s), compiling again", path,
-                           str(exc).splitlines()[0] if str(exc) else exc)
-            return None
-        self.solver = None
-        return fn
-
-    def _build_artifact(self, path: Path, libdir: Path, nlp: dict[str, Any]) -> ca.Function:
+    def _build_artifact(self, path: Path, libdir: Path, nlp: dict[str, Any]) -> None:
         """Compile the step function's NLP functions into ``libdir`` (shared libraries and their
-        C sources) and save the step function that links them as ``path``."""
+        C sources) and save the step function that links them as ``path`` (through a temporary
+        name and a rename)."""
         s = self.settings
         # on the console even under a worker pool (a warning reaches stderr without any handler)
         logger.warning("NMPC: compiling the %s %s solver (once per machine and CasADi version; "
@@ -985,22 +975,19 @@ class NLPProblem:
             with build_directory(path.parent) as tmp, _working_directory(str(tmp)):
                 # nlpsol writes some of its generated C files into the working directory
                 self.solver, fn = self._make_step(nlp, jit)
+            for obj in libdir.glob("*.o"):  # the objects are linked into the libraries
+                obj.unlink()
+            tmp_file = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+            try:
+                fn.save(str(tmp_file))
+                os.replace(tmp_file, path)
+            finally:
+                tmp_file.unlink(missing_ok=True)
         except BaseException:
             shutil.rmtree(libdir, ignore_errors=True)
             raise
-        for obj in libdir.glob("*.o"):  # the objects are linked into the libraries
-            obj.unlink()
-        tmp_file = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-        try:
-            fn.save(str(tmp_file))
-            os.replace(tmp_file, path)
-        except OSError as exc:
-            tmp_file.unlink(missing_ok=True)
-            logger.warning("NMPC: could not write the compiled NLP cache %s (%s)", path, exc)
         logger.warning("NMPC: compiled the %s %s solver in %.1f s", s.name, s.solver.name,
                        time.perf_counter() - t0)
-        self.built = True
-        return fn
 
     # ------------------------------------------------------------------ numeric helpers
     def initial_guess(self, P: np.ndarray) -> np.ndarray:

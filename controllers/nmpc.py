@@ -113,6 +113,7 @@ import dataclasses
 import enum
 import logging
 import math
+import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -232,7 +233,21 @@ class NMPCPolicy:
     None for ``standard`` and ``hard`` plans and when no plan was applied), ``fallback`` and
     ``fallback_source`` (None, ``ipopt``, ``soft``, ``previous_plan``, ``feedforward``, ``zero``)
     and ``deadline_missed`` (the step overran ``deadline_s``, see the module doc); the schema is
-    :class:`controllers._api.PolicyInfo`.
+    :class:`controllers.base.PolicyInfo`.
+
+    Threads: policies in different threads run in parallel and never affect each other; each
+    thread's episodes give bitwise the actions they give run one after the other (tests/
+    test_threads.py). A generated solver keeps its internal working memory per thread (CasADi's
+    generated code has one static slot; the project's build makes it thread-local,
+    :func:`controllers.codegen.thread_local_memory`) and the rest of each call's memory per policy,
+    so no call waits for another. That was measured against a lock of the library around each
+    compiled call (``python scripts/thread_safety.py``, docs/solvers/threads.md): four policies in
+    four threads on two cores took 0.57-0.81x the sequential wall time with per-thread memory and
+    1.00-1.58x with the lock (the lock hands the solver from thread to thread, and the threads'
+    Python work no longer overlaps the solves). IPOPT (cold starts, retries) runs under one process-wide lock
+    (``controllers.solvers.IPOPT_LOCK``: MUMPS is not thread-safe), and building an NLP under
+    another (CasADi's symbolic construction is not thread-safe). One policy called from several
+    threads runs its calls one at a time (a lock per policy); give each thread its own policy.
     """
 
     def __init__(self, settings: NMPCSettings, obs_horizon: int | None = None,
@@ -247,6 +262,9 @@ class NMPCPolicy:
                                  f"{self.obs_horizon} (make the env with horizon={settings.horizon + d})")
             raise ValueError(f"obs_horizon ({self.obs_horizon}) must be >= the NMPC horizon "
                              f"({settings.horizon})")
+        # one thread at a time per policy (its warm starts and buffers are its own; other
+        # policies, in other threads, run in parallel: see the class doc)
+        self._lock = threading.RLock()
         self._pending: dict[int, np.ndarray] = {}  # per env index: the d torques sent, not applied yet
         #: Wheel-torque disturbance (N·m, [r, l]) the model adds to the sent torque in the next
         #: solve (module doc, offset-free NMPC); zeros: the nominal controller.
@@ -339,20 +357,26 @@ class NMPCPolicy:
     def reset(self, index: int | None = None) -> None:
         """Forget the warm start (and the pending inputs) of one env index, or of all (then also
         ``last_info``, as every controller's ``reset``)."""
-        if index is None:
-            self.last_info = {}
-            self._memory.clear()
-            self._solutions.clear()
-            self._pending.clear()
-        else:
-            self._memory.pop(int(index), None)
-            self._solutions.pop(int(index), None)
-            self._pending.pop(int(index), None)
+        with self._lock:
+            if index is None:
+                self.last_info = {}
+                self._memory.clear()
+                self._solutions.clear()
+                self._pending.clear()
+            else:
+                self._memory.pop(int(index), None)
+                self._solutions.pop(int(index), None)
+                self._pending.pop(int(index), None)
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         """Normalised torques ``tau / torque_limit`` (float32 in [-1, 1]) for one observation
-        ``(dim,)`` or a batch ``(n, dim)``; ``state`` is passed through unchanged."""
+        ``(dim,)`` or a batch ``(n, dim)``; ``state`` is passed through unchanged. Calls from
+        several threads on one policy run one after the other."""
+        with self._lock:
+            return self._predict(observation, state, episode_start)
+
+    def _predict(self, observation: Any, state: Any, episode_start: Any) -> tuple[np.ndarray, Any]:
         self._t_start = time.perf_counter()  # the deployment deadline counts from here (wall)
         obs, single = as_batch(observation, self.obs_dim)
         n = obs.shape[0]
@@ -382,6 +406,11 @@ class NMPCPolicy:
         """Solve from a global state and a global reference window (rows 0..N_p, e.g.
         ``env.unwrapped.reference_window()``); returns the torque to apply (N·m) and the info
         dict. Uses and updates the warm start of ``index`` like ``predict``."""
+        with self._lock:
+            return self._solve_global(state, ref_states, ref_torques, index)
+
+    def _solve_global(self, state: np.ndarray, ref_states: np.ndarray, ref_torques: np.ndarray,
+                      index: int) -> tuple[np.ndarray, PolicyInfo]:
         self._t_start = time.perf_counter()
         N = self.settings.horizon
         P = np.empty(self.problem.n_p)
@@ -411,10 +440,11 @@ class NMPCPolicy:
         chain, e.g. the limits shifted by an estimated disturbance; the same compiled artifacts
         (the bounds are runtime parameters, ``NLPProblem.set_torque_bounds``). The action stays
         normalised by the robot's ``torque_limit``. ValueError unless finite with lower < upper."""
-        self.problem.set_torque_bounds(lower, upper)
-        self._torque_bounds = self.problem.torque_bounds()
-        for prob in self._extra.values():
-            prob.set_torque_bounds(*self._torque_bounds)
+        with self._lock:
+            self.problem.set_torque_bounds(lower, upper)
+            self._torque_bounds = self.problem.torque_bounds()
+            for prob in self._extra.values():
+                prob.set_torque_bounds(*self._torque_bounds)
 
     def pending_inputs(self, index: int = 0) -> np.ndarray:
         """The ``input_delay`` torques (N·m, shape (d, 2), oldest first) sent to env ``index`` and
@@ -829,12 +859,13 @@ class OffsetFreeNMPCPolicy(NMPCPolicy):
     def reset(self, index: int | None = None) -> None:
         """Forget the warm start, the pending inputs and the disturbance estimate of one env
         index, or of all."""
-        super().reset(index)
-        self.estimator.reset(index)
-        if index is None:
-            self._last.clear()
-        else:
-            self._last.pop(int(index), None)
+        with self._lock:
+            super().reset(index)
+            self.estimator.reset(index)
+            if index is None:
+                self._last.clear()
+            else:
+                self._last.pop(int(index), None)
 
     def disturbance(self, index: int = 0) -> np.ndarray:
         """The current disturbance estimate [d_r, d_l] (N·m) of env ``index``."""

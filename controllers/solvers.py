@@ -34,6 +34,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -79,6 +80,13 @@ QRQP_DUAL_INF_TOL = 1e-4
 #: converged solve ends them early: at 100, such a QP made a one-iteration SQP step of
 #: hardware_circle take 22-31 ms (docs/design-notes.md).
 QRQP_MAX_ITER = 30
+#: Held around every IPOPT call of the process: IPOPT's linear solver MUMPS keeps global state and
+#: is not thread-safe, and CasADi releases the GIL during a call. IPOPT only cold-starts and
+#: retries, so policies in several threads rarely wait on it.
+IPOPT_LOCK = threading.Lock()
+#: Held while an NLP is built (``controllers.nlp.NLPProblem``): building CasADi expressions is
+#: not thread-safe (the symbolic nodes share reference-counted constants).
+BUILD_LOCK = threading.RLock()
 #: Environment variable that switches compiled NLP functions off (``0``) by default.
 COMPILE_ENV = "CORRIDOR_NMPC_COMPILE"
 

@@ -3,7 +3,9 @@
 The cache (``controllers.cache``) holds compiled code that the controllers load and run; its
 directory is ``$CORRIDOR_NMPC_CACHE``, else ``~/.cache/corridor-nmpc``. The first run of a
 variant and solver mode compiles it (one artifact per variant and mode, for every scenario and
-both parameter sets); later runs load it.
+both parameter sets); later runs load it. ``info`` also checks every artifact against its
+manifest (the sizes and SHA-256 digests written when it was built) and names the damaged ones:
+a damaged artifact is never loaded, it is built again when next used.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from controllers.cache import (
     cache_libraries,
     check_cache_dir,
     clear_cache,
+    verify_artifact,
 )
 
 
@@ -54,6 +57,16 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser | None = None)
         sys.stdout.write(f"  REFUSED: {exc}\n")
     entries = cache_entries(root)
     total = sum(f.stat().st_size for f in root.rglob("*") if f.is_file())
+    damaged = 0
+
+    def state(path: Any) -> str:
+        nonlocal damaged
+        reason = verify_artifact(path)
+        if reason is None:
+            return "ok"
+        damaged += 1
+        return f"DAMAGED: {reason}"
+
     for path, size in entries:
         libs = path.with_name(path.name.removesuffix(".casadi") + ".d")
         lib_size = sum(f.stat().st_size for f in libs.glob("*") if f.is_file()) if libs.is_dir() else 0
@@ -66,10 +79,14 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser | None = None)
                         f"compiled in {d['compile_s']} s)")
             except (ValueError, KeyError, TypeError):
                 desc = ""
-        sys.stdout.write(f"  {path.name}  {_size(size + lib_size)}{desc}\n")
+        sys.stdout.write(f"  {path.name}  {_size(size + lib_size)}  {state(path)}{desc}\n")
     for path, size in cache_libraries(root):
-        sys.stdout.write(f"  {path.name}  {_size(size)}  (DAQP, linked by the generated solvers)\n")
+        sys.stdout.write(f"  {path.name}  {_size(size)}  {state(path)}  "
+                         f"(DAQP, linked by the generated solvers)\n")
     sys.stdout.write(f"  {len(entries)} artifact(s), {_size(total)} in all\n")
+    if damaged:
+        sys.stdout.write(f"  {damaged} damaged: never loaded, each is built again when next used "
+                         f"(`corridor-nmpc cache clear` removes everything)\n")
     return 0
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from controllers.cache import CACHE_ENV, UnsafeCacheError, check_cache_dir
+from controllers.cache import CACHE_ENV, UnsafeCacheError, check_cache_dir, write_manifest
 from corridor_nmpc.cli import main
 
 
@@ -23,14 +23,19 @@ def test_info_and_clear(tmp_path, monkeypatch, capsys):
         '{"built_for": "soft_fixed", "solver": "sqp", "shooting": "single", "horizon": 20, '
         '"casadi": "3.8.2", "compile_s": 20.9}')
     (cache / "unrelated.txt").write_text("kept")
+    # the saved function with its manifest (as a build writes it); the solver without one
+    write_manifest(cache / "nmpc_improved_sqp_0123.casadi", [cache / "nmpc_improved_sqp_0123.d" / "lib.so"],
+                   pinned=True)
     assert main(["cache", "info"]) == 0
     out = capsys.readouterr().out
-    assert "nmpc_improved_sqp_0123.casadi  5.0 kB" in out and "2 artifact(s)" in out
+    assert "nmpc_improved_sqp_0123.casadi  5.0 kB  ok" in out and "2 artifact(s)" in out
     note = "(soft_fixed sqp, single shooting, N = 20, compiled in 20.9 s)"
-    assert f"nmpc_sqp_gen_4567.so  1.0 kB  {note}" in out
+    assert "nmpc_sqp_gen_4567.so  1.0 kB  DAMAGED: no manifest" in out and note in out
+    assert "1 damaged" in out
     assert "yours only" in out
+    size = sum(f.stat().st_size for f in cache.rglob("*") if f.is_file() and f.name != "unrelated.txt")
     assert main(["cache", "clear"]) == 0
-    assert "removed 6.1 kB" in capsys.readouterr().out
+    assert f"removed {size / 1e3:.1f} kB" in capsys.readouterr().out
     assert sorted(p.name for p in cache.iterdir()) == ["unrelated.txt"]
 
 

@@ -257,31 +257,6 @@ print(pol.problem.cache_file, pol.problem.built)
 
 
 @needs_cc
-def test_a_damaged_cached_library_is_built_again(tmp_path):
-    """A damaged library in the cache (a fresh process loads it): a warning, then a rebuild."""
-    import os
-    import sys
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
-    env = {**os.environ, CACHE_ENV: str(tmp_path), "PYTHONPATH": str(root), "CORRIDOR_NMPC_COMPILE": "1"}
-
-    def build():
-        proc = subprocess.run([sys.executable, "-c", BUILD], env=env, capture_output=True, text=True)
-        assert proc.returncode == 0, proc.stderr
-        path, built = proc.stdout.split()
-        return Path(path), built == "True", proc.stderr
-
-    path, built, _ = build()
-    assert built and path.is_file()
-    damaged = path.with_suffix(".tmp")
-    damaged.write_bytes(b"not a shared library")
-    os.replace(damaged, path)  # a new file, as a build writes it
-    path2, built2, err = build()
-    assert path2 == path and built2 and "unreadable" in err
-
-
-@needs_cc
 def test_the_generated_solvers_of_a_cache_share_one_daqp_library(tmp_path):
     """Built once per cache and linked by every generated solver that calls DAQP (found next
     to it when loaded); a missing or damaged library is built again, alone."""
@@ -320,5 +295,5 @@ def test_the_generated_solvers_of_a_cache_share_one_daqp_library(tmp_path):
     damaged.write_bytes(b"not a shared library")
     os.replace(damaged, libs[0])
     path4, built4, err = build()
-    assert path4 == path and not built4 and "unreadable, building it again" in err
+    assert path4 == path and not built4 and f"{libs[0].name} is damaged" in err
     assert "compiling" not in err
