@@ -43,6 +43,7 @@ import logging
 import os
 import platform
 import re
+import string
 import subprocess
 import sys
 import tempfile
@@ -82,6 +83,20 @@ DAQP_FLAGS = ("-O3", "-ffp-contract=off")
 _DAQP_LIBRARY_FORMAT = 2
 #: What a source that calls DAQP includes (CasADi's generated DAQP interface).
 _DAQP_INCLUDE = "#include <daqp/api.h>"
+
+
+class _Template(string.Template):
+    """The project's C, Makefile and README templates: only ``@{name}`` is a placeholder (``$``
+    and ``@`` alone are the Makefiles', ``%`` the format strings')."""
+
+    delimiter = "@"
+    pattern = r"@(?:(?P<escaped>(?!))|(?P<named>(?!))|\{(?P<braced>[_a-z][_a-z0-9]*)\}|(?P<invalid>(?!)))"
+
+
+def render_template(path: Path, values: dict[str, Any]) -> str:
+    """The text of the template file ``path`` with its ``@{name}`` placeholders replaced by
+    ``values`` (KeyError naming a missing one)."""
+    return _Template(Path(path).read_text()).substitute(values)
 
 
 def supported() -> bool:

@@ -63,7 +63,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from controllers import codegen
+from controllers import codegen, rti
 from controllers.cache import CACHE_ENV, build_directory, cache_dir, check_cache_dir, load_or_build  # noqa: F401 (CACHE_ENV, cache_dir: the cache's names, re-exported)
 from controllers.cache import SUFFIX as CACHE_SUFFIX
 from controllers.nmpc_settings import NMPCSettings
@@ -592,7 +592,7 @@ class NLPProblem:
                 raise RuntimeError(f"NLP bound {name}: the parameterised bounds differ")
         self.lateral = ca.Function("e_lat", [w, P], [ca.vertcat(*self._e_lat)])
         self._cost_full = ca.Function("J", [w, Pf], [J])
-        self._g = g
+        self._J, self._w, self._g = J, w, g  # the NLP's expressions (controllers.rti builds on them)
         self.constraints = ca.Function("g", [w, P], [g])
         self._kkt_function(J, g, w)
         self._solver_functions(J, g, w)
@@ -663,7 +663,6 @@ class NLPProblem:
         with 100, 1.0 % with 1000 (a large kappa ill-conditions the QP and leaves a residual
         floor above the tolerance).
         """
-        s, p = self.settings, self.settings.params
         lam_f = ca.SX.sym("lam_f")
         lam_g = ca.SX.sym("lam_g", self.n_g)
         H = ca.hessian(lam_f * J + ca.dot(lam_g, g), w)[0]
@@ -671,18 +670,40 @@ class NLPProblem:
         if HESSIAN_AUGMENTATION > 0 and self.n_g > n_dyn:
             A = ca.jacobian(g[n_dyn:], w)
             H = H + HESSIAN_AUGMENTATION * ca.mtimes([A.T, ca.diag(ca.fabs(lam_g[n_dyn:])), A])
-        n_tau = ACTION_DIM * s.horizon
-        th = self._theta
-        # within BOUND_TOL (relative) of the torque bound of its wheel, a runtime parameter
-        hi = [th[_TAU_MAX + j] - BOUND_TOL * ca.fabs(th[_TAU_MAX + j]) for j in range(ACTION_DIM)]
-        lo = [th[_TAU_MIN + j] + BOUND_TOL * ca.fabs(th[_TAU_MIN + j]) for j in range(ACTION_DIM)]
-        free = ca.vertcat(*[ca.if_else(ca.logic_or(w[k] >= hi[k % ACTION_DIM], w[k] <= lo[k % ACTION_DIM]),
-                                       0.0, 1.0) for k in range(n_tau)],
-                          ca.DM.ones(self.n_w - n_tau))
+        free = self.free_inputs(w)
         H = H * ca.mtimes(free, free.T) + ca.diag((1.0 - free) * ca.sum2(ca.fabs(H)))
-        del p
         return ca.Function("nlp_hess_l", [w, self._Pfull, lam_f, lam_g], [H],
                            ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"], jit)
+
+    def cross_hessian(self, lam_g: Any) -> Any:
+        """The derivative of the Lagrangian's gradient in ``w`` with respect to ``[P; theta]``,
+        ``Hwp``, as the convexified Hessian treats ``w`` (:meth:`_convexified_hessian`): with the
+        augmented-Lagrangian term's cross part on the corridor rows and the rows of torques at a
+        bound zeroed (the real-time iteration's lifted parameters, ``controllers.rti``)."""
+        w, J, g, pf = self._w, self._J, self._g, self._Pfull
+        grad = ca.gradient(J, w)
+        lag_w = grad + ca.mtimes(ca.jacobian(g, w).T, lam_g) if self.n_g else grad
+        Hwp = ca.jacobian(lag_w, pf)
+        if not self.settings.solver.convexify:
+            return Hwp
+        n_dyn = len(self._g_dyn)
+        if HESSIAN_AUGMENTATION > 0 and self.n_g > n_dyn:
+            Ac = ca.jacobian(g[n_dyn:], w)
+            Acp = ca.jacobian(g[n_dyn:], pf)
+            Hwp = Hwp + HESSIAN_AUGMENTATION * ca.mtimes([Ac.T, ca.diag(ca.fabs(lam_g[n_dyn:])), Acp])
+        return Hwp * ca.repmat(self.free_inputs(w), 1, pf.numel())
+
+    def free_inputs(self, w: Any) -> Any:
+        """1 for every entry of ``w`` but the torques within :data:`BOUND_TOL` (relative) of their
+        wheel's bound (a runtime parameter), 0 for those: the rows and columns the Hessian
+        convexification replaces (:meth:`_convexified_hessian`)."""
+        n_tau = ACTION_DIM * self.N
+        th = self._theta
+        hi = [th[_TAU_MAX + j] - BOUND_TOL * ca.fabs(th[_TAU_MAX + j]) for j in range(ACTION_DIM)]
+        lo = [th[_TAU_MIN + j] + BOUND_TOL * ca.fabs(th[_TAU_MIN + j]) for j in range(ACTION_DIM)]
+        return ca.vertcat(*[ca.if_else(ca.logic_or(w[k] >= hi[k % ACTION_DIM], w[k] <= lo[k % ACTION_DIM]),
+                                       0.0, 1.0) for k in range(n_tau)],
+                          ca.DM.ones(self.n_w - n_tau))
 
     def code_size(self, J: Any, g: Any, w: Any) -> int:
         """Operations of the NLP's first derivatives (constraint Jacobian, objective gradient):
@@ -736,9 +757,15 @@ class NLPProblem:
         and the largest bound or row violation (computed in Python by :meth:`kkt`, or in the
         generated solver, :meth:`checked_step`); the text says why (with ``detail=False`` only
         when the test fails: the per-step fast path)."""
+        lam_abs = float(np.add.reduce(np.abs(lam_w)) + np.add.reduce(np.abs(lam_g)))
+        return self.kkt_test(du, grad_f, viol, lam_abs, detail)
+
+    def kkt_test(self, du: float, grad_f: float, viol: float, lam_abs: float,
+                 detail: bool = False) -> tuple[bool, str]:
+        """:meth:`kkt_verdict` with the multipliers' absolute sum ``lam_abs`` given (computed in
+        C by the real-time iteration's check)."""
         tol = self._tol
-        s_d = max(100.0, (np.add.reduce(np.abs(lam_w)) + np.add.reduce(np.abs(lam_g)))
-                  / (self.n_w + self.n_g)) / 100.0
+        s_d = max(100.0, lam_abs / (self.n_w + self.n_g)) / 100.0
         limit = STALL_FACTOR * tol * s_d * max(1.0, grad_f / 100.0)
         ok = bool(viol <= tol and du <= limit)
         if ok and not detail:
@@ -768,7 +795,12 @@ class NLPProblem:
         self.compiled = False
         self.built = False  # True when this problem compiled its artifact (not from the cache)
         self.cache_file: Path | None = None
+        #: the real-time iteration's preparation/feedback split (``controllers.rti``), else None
+        self.rti: Any = None
         nlp = {"x": w, "p": self._Pfull, "f": J, "g": g}
+        if s.solver.name == "rti" and rti.supported(s):
+            self._rti_split(nlp, J, g, w)
+            return
         if s.solver.compiled and s.solver.name != "ipopt":
             cc = s.solver.c_compiler
             size = self.code_size(J, g, w)
@@ -790,6 +822,38 @@ class NLPProblem:
                                    "uncompiled ones", str(exc).splitlines()[0] if str(exc) else exc)
         self.solver, fn = self._make_step(nlp, {})
         self.step = StepCall(fn, self.theta, IPOPT_LOCK if s.solver.name == "ipopt" else None)
+
+    def _rti_split(self, nlp: dict[str, Any], J: Any, g: Any, w: Any) -> None:
+        """The real-time iteration as preparation and feedback (``controllers.rti``): compiled
+        and cached like the generated solvers (``compiled``), else the uncompiled functions;
+        ``step`` is then the full iteration (both phases in one call)."""
+        s = self.settings
+        self.solver = None
+        backend = None
+        if s.solver.compiled:
+            size = self.code_size(J, g, w)
+            if size > JIT_MAX_INSTRUCTIONS:
+                logger.info("NMPC: the %s NLP's derivatives have %d operations (> %d): uncompiled",
+                            s.name, size, JIT_MAX_INSTRUCTIONS)
+            elif shutil.which(s.solver.c_compiler) is None or not codegen.supported():
+                logger.warning("NMPC: C compiler %r not found, using uncompiled NLP functions",
+                               s.solver.c_compiler)
+            else:
+                try:
+                    root = check_cache_dir()
+                    key = self._cache_key(nlp, f"rti split {rti.template_signature()}")
+                    path = root / f"nmpc_rti_split_{key}{codegen.LIB_SUFFIX}"
+                    self.cache_file = path
+                    backend, self.built = rti.compiled_backend(self, path, self._daqp_library(root))
+                    self.compiled = True
+                except Exception as exc:  # noqa: BLE001 - any compiler/loader/cache failure
+                    logger.warning("NMPC: compiled real-time iteration unavailable (%s); using "
+                                   "uncompiled functions", str(exc).splitlines()[0] if str(exc) else exc)
+                    self.cache_file = None
+        if backend is None:
+            backend = rti.RTIBackend(self)
+        self.rti = backend
+        self.step = rti.RTIStep(backend)
 
     def _make_step(self, nlp: dict[str, Any], jit: dict[str, Any]
                    ) -> tuple[ca.Function, ca.Function]:
@@ -899,9 +963,10 @@ class NLPProblem:
         load_or_build(lib, build, lambda p: ctypes.CDLL(str(p)))
         return lib
 
-    def _cache_key(self, nlp: dict[str, Any]) -> str:
+    def _cache_key(self, nlp: dict[str, Any], extra: str = "") -> str:
         """sha256 of the NLP graph, its bounds (functions of theta), solver options (the
-        settings and the CasADi options they give), CasADi version, machine, compiler."""
+        settings and the CasADi options they give), CasADi version, machine, compiler, and
+        ``extra`` (what else the artifact is built from)."""
         s = self.settings
         h = hashlib.sha256()
         graph = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]])
@@ -913,7 +978,7 @@ class NLPProblem:
         # not in the artifact: the deadline; the hot start outside the generated solver
         # nor the termination (a loop of the policy around the artifact); DAQP's build only in
         # a generated solver
-        solver = dataclasses.replace(s.solver, deadline_s=None, termination=None,
+        solver = dataclasses.replace(s.solver, deadline_s=None, termination=None, preparation="auto",
                                      hot_start=s.solver.hot_start and generated,
                                      daqp=s.solver.daqp if generated else "project")
         flags = codegen.CODEGEN_FLAGS if generated else JIT_FLAGS
@@ -925,7 +990,7 @@ class NLPProblem:
         for part in (str(_CACHE_FORMAT), ca.__version__, platform.machine(), platform.system(),
                      s.solver.c_compiler, " ".join(flags), repr(solver), hot, s.shooting,
                      repr(sorted(solver.casadi_options(s.shooting).items())), hessian,
-                     graph.serialize(), bounds.serialize(), self.lateral.serialize()):
+                     graph.serialize(), bounds.serialize(), self.lateral.serialize(), extra):
             h.update(part.encode())
             h.update(b"\0")
         return h.hexdigest()[:24]

@@ -125,6 +125,7 @@ from controllers._api import PolicyInfo, as_batch, finish, policy_info
 from controllers.estimator import DisturbanceEstimator, EstimatorSettings
 from controllers.nlp import ROW, GeneratedStep, NLPProblem, StepCall
 from controllers.nmpc_settings import NMPCSettings, settings_from_env
+from controllers.rti import RTIState, RTIStep
 from controllers.solvers import RETRY_SHARE, SolverOptions
 from controllers.variants import Fallback, Variant
 from corridor_env.dynamics import ACTION_DIM, STATE_DIM, step
@@ -281,6 +282,10 @@ class NMPCPolicy:
         self._torque_bounds: tuple[np.ndarray, np.ndarray] | None = None  # per-call bounds
         self._memory: dict[int, dict[_Role, _Warm]] = {}
         self._solutions: dict[int, np.ndarray] = {}
+        # the real-time iteration's prepared states per (env index, role), and the preparations
+        # left to prepare() (preparation="manual")
+        self._rti_states: dict[tuple[int, _Role], RTIState] = {}
+        self._pending_preparation: dict[int, tuple[Any, ...]] = {}
         self._P = np.zeros(self.problem.n_p)
         self._limit = settings.params.torque_limit
         self._budget = settings.solver.budget_s  # deployment deadline (wall s), inf in evaluation
@@ -363,10 +368,16 @@ class NMPCPolicy:
                 self._memory.clear()
                 self._solutions.clear()
                 self._pending.clear()
+                self._rti_states.clear()
+                self._pending_preparation.clear()
             else:
-                self._memory.pop(int(index), None)
-                self._solutions.pop(int(index), None)
-                self._pending.pop(int(index), None)
+                i = int(index)
+                self._memory.pop(i, None)
+                self._solutions.pop(i, None)
+                self._pending.pop(i, None)
+                self._pending_preparation.pop(i, None)
+                for role in _Role:
+                    self._rti_states.pop((i, role), None)
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
@@ -532,12 +543,83 @@ class NMPCPolicy:
                 prob.set_torque_bounds(*self._torque_bounds)
         return self._extra[companion]
 
+    # ------------------------------------------------------------------ real-time iteration
+    def prepare(self, index: int | None = None) -> None:
+        """The real-time iteration's preparation for the next step of env ``index`` (or of every
+        env with one pending), when ``preparation="manual"``: call it after applying the action,
+        before the next measurement; ``predict`` then does only the feedback. With
+        ``preparation="auto"`` (the default) ``predict`` prepares at its end and this does
+        nothing. Not calling it is never wrong: the next ``predict`` then prepares first, at the
+        measured parameters. No effect for other solvers."""
+        with self._lock:
+            for i in ([index] if index is not None else list(self._pending_preparation)):
+                job = self._pending_preparation.pop(i, None)
+                if job is not None:
+                    self._prepare(*job)
+
+    def _rti_state(self, prob: NLPProblem, role: _Role, index: int) -> RTIState | None:
+        """The prepared real-time iteration of (env ``index``, ``role``) when ``prob`` has the
+        split (created on first use), else None."""
+        if prob.rti is None:
+            return None
+        key = (index, role)
+        state = self._rti_states.get(key)
+        if state is None or state.backend is not prob.rti:
+            state = self._rti_states[key] = prob.rti.new_state()
+        return state
+
+    def _schedule_preparation(self, P: np.ndarray, tau: np.ndarray, index: int) -> None:
+        """After a step: the preparation of the next one at its predicted parameters (the model's
+        state after ``tau``, the reference moved one sample on: :meth:`_next_parameters`) and
+        the warm start the step left (the shifted solution or plan). Nothing to prepare after a
+        step that left no solved plan (the next step starts cold)."""
+        self._pending_preparation.pop(index, None)
+        warm = self._memory.get(index, {}).get(_Role.MAIN)
+        if warm is None or not warm.solved or not np.all(np.isfinite(tau)):
+            return
+        prob = self.problem
+        state = self._rti_state(prob, _Role.MAIN, index)
+        assert state is not None
+        job = (state, (warm.w, warm.lam_w, warm.lam_g), P.copy(), np.array(tau, dtype=np.float64))
+        if self.settings.solver.preparation == "auto":
+            self._prepare(*job)
+        else:
+            self._pending_preparation[index] = job
+
+    def _prepare(self, state: RTIState, guess: tuple[np.ndarray, np.ndarray, np.ndarray],
+                 P: np.ndarray, tau: np.ndarray) -> None:
+        """One preparation: at the guess and the parameters predicted from ``P`` and ``tau``."""
+        state.prepare(*guess, np.concatenate([self._next_parameters(P, tau), self.problem.theta]))
+
+    def _next_parameters(self, P: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """The parameters ``P`` of the next step as this step predicts them: ``X_0`` the nominal
+        model's state after ``tau`` (the model's input, N m), the reference rows moved one
+        sample on (the last one extrapolated along the last two), positions relative to the
+        predicted one, the heading wrapped as the observation wraps it."""
+        N = self.settings.horizon
+        X1 = step(P[:STATE_DIM], tau, self.settings.params)
+        rows = P[STATE_DIM:].reshape(N + 1, ROW)
+        out = np.empty_like(P)
+        nxt = out[STATE_DIM:].reshape(N + 1, ROW)
+        nxt[:-1] = rows[1:]
+        nxt[-1] = rows[-1]
+        nxt[-1, :3] += rows[-1, :3] - rows[-2, :3]
+        theta = math.remainder(float(X1[2]), 2.0 * math.pi)
+        if theta == -math.pi:
+            theta = math.pi  # (-pi, pi], as the observation
+        nxt[:, 0] -= X1[0]
+        nxt[:, 1] -= X1[1]
+        nxt[:, 2] += theta - X1[2]
+        out[:STATE_DIM] = (0.0, 0.0, theta, X1[3], X1[4])
+        return out
+
     def _time_left(self) -> float:
         """Wall seconds of the deployment deadline ``deadline_s`` still left, counted from the
         call of ``predict`` (``inf`` without a deadline: evaluation)."""
         return self._budget - (time.perf_counter() - self._t_start)
 
-    def _solve_robust(self, prob: NLPProblem, role: _Role, P: np.ndarray, mem: dict[_Role, _Warm]
+    def _solve_robust(self, prob: NLPProblem, role: _Role, P: np.ndarray, mem: dict[_Role, _Warm],
+                      index: int = 0
                       ) -> tuple[_Result, tuple[np.ndarray, np.ndarray, np.ndarray], str | None]:
         """Solve ``prob`` from its warm start; returns the result, the guess used and the
         fallback source. With ``sqp``/``rti`` (local methods) a cold start (no solved previous
@@ -555,7 +637,7 @@ class NMPCPolicy:
             res = self._solve(self._extra_problem(_Companion(role, "ipopt")), P, guess)
             res.status = f"ipopt (cold start): {res.status}"
             return res, guess, None
-        res = self._solve(prob, P, guess)
+        res = self._solve(prob, P, guess, self._rti_state(prob, role, index))
         if self._stepped:
             # further SQP iterations, one per call, until the scaled KKT test passes
             more = prob if name == "sqp" else self._extra_problem(_Companion(role, "sqp"))
@@ -652,6 +734,15 @@ class NMPCPolicy:
         return tau, info
 
     def _solve_chain(self, P: np.ndarray, index: int) -> tuple[np.ndarray, PolicyInfo, bool]:
+        """The solve and the fallback chain of the module doc; the flag: out of time. With the
+        real-time iteration's split, then the preparation of the next step (now, or at
+        :meth:`prepare`)."""
+        tau, info, late = self._solve_and_fall_back(P, index)
+        if self.problem.rti is not None:
+            self._schedule_preparation(P, tau, index)
+        return tau, info, late
+
+    def _solve_and_fall_back(self, P: np.ndarray, index: int) -> tuple[np.ndarray, PolicyInfo, bool]:
         """The solve and the fallback chain of the module doc; the flag: out of time."""
         if not math.isfinite(float(np.add.reduce(P))):  # NaN or inf anywhere
             self._solutions.pop(index, None)
@@ -669,7 +760,7 @@ class NMPCPolicy:
             res = _Result(pre, False, None, None, None, 0.0, 0)
             mem.pop(_Role.MAIN, None)  # the plan is void: restart cold once feasible again
         else:
-            res, guess, source = self._solve_robust(prob, _Role.MAIN, P, mem)
+            res, guess, source = self._solve_robust(prob, _Role.MAIN, P, mem, index)
         if res.success:
             self._store(prob, res, P, mem, _Role.MAIN, index)
             return (res.w[:ACTION_DIM].copy(), policy_info(res.status, True, res.solve_time_s,
@@ -690,7 +781,7 @@ class NMPCPolicy:
                 res.status = f"{res.status}; deadline: no time for the {spec.fallback_variant} fallback"
             else:
                 fb = self._extra_problem(_Companion(_Role.FALLBACK, self.settings.solver.name))
-                fres, fguess, _ = self._solve_robust(fb, _Role.FALLBACK, P, mem)
+                fres, fguess, _ = self._solve_robust(fb, _Role.FALLBACK, P, mem, index)
                 elapsed += fres.solve_time_s
                 iters += fres.iterations
                 late = late or fres.out_of_time
@@ -788,17 +879,27 @@ class NMPCPolicy:
                                  solved=False)
 
     def _solve(self, prob: NLPProblem, P: np.ndarray,
-               guess: tuple[np.ndarray, np.ndarray, np.ndarray]) -> _Result:
-        """One solver call; never raises."""
+               guess: tuple[np.ndarray, np.ndarray, np.ndarray], state: RTIState | None = None
+               ) -> _Result:
+        """One solver call; never raises. ``state``: a real-time iteration's prepared state
+        (its feedback; the preparation first, at these parameters, when it was not prepared
+        from this guess)."""
         t0 = time.perf_counter()
         try:
-            step = prob.step
-            if isinstance(step, (StepCall, GeneratedStep)):  # the buffered fast paths
-                out = step.numpy(guess[0], P, guess[1], guess[2])
+            if state is not None:
+                if not state.prepared_for(*guess):  # prepared now, at the measured parameters
+                    state.prepare(guess[0], guess[1], guess[2], np.concatenate([P, prob.theta]))
+                out = state.feedback(P, prob.theta)
+                elapsed = time.perf_counter() - t0
+                stats = state.stats()
             else:
-                out = step(guess[0], P, guess[1], guess[2]).full().ravel()
-            elapsed = time.perf_counter() - t0
-            stats = prob.step.stats()
+                step = prob.step
+                if isinstance(step, (StepCall, GeneratedStep, RTIStep)):  # the buffered fast paths
+                    out = step.numpy(guess[0], P, guess[1], guess[2])
+                else:
+                    out = step(guess[0], P, guess[1], guess[2]).full().ravel()
+                elapsed = time.perf_counter() - t0
+                stats = prob.step.stats()
         except Exception as exc:  # noqa: BLE001 - never raise mid-episode
             logger.warning("NMPC solver raised %s", exc)
             return _Result(f"exception: {exc}", False, None, None, None,

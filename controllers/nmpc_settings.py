@@ -15,11 +15,11 @@ from corridor_env.params import RobotParams, is_integer
 #: Keyword overrides accepted by :func:`settings_from_env` / ``NMPCPolicy.from_env``.
 OVERRIDES = ("horizon", "Q", "R", "Q_T", "rho_base", "gamma", "lambda_lin", "shooting",
              "max_iter", "tol", "qpsol", "convexify", "compiled", "jit", "compiler", "generate", "hot_start",
-             "daqp", "deadline_s", "termination", "realtime")
+             "daqp", "deadline_s", "termination", "preparation", "realtime")
 #: Overrides that go to :class:`~controllers.solvers.SolverOptions` (``jit`` is an alias of
 #: ``compiled``).
 _SOLVER_FIELDS = ("max_iter", "tol", "qpsol", "convexify", "compiled", "compiler", "generate", "hot_start",
-                  "daqp", "deadline_s", "termination")
+                  "daqp", "deadline_s", "termination", "preparation")
 _PENALTY_FIELDS = ("rho_base", "gamma", "lambda_lin")
 #: Every variant's name (the records are :data:`controllers.variants.VARIANTS`).
 ALL_VARIANTS: tuple[str, ...] = tuple(VARIANTS)

@@ -54,6 +54,8 @@ QPSOLS: tuple[str, ...] = ("auto", "daqp", "qrqp")
 DAQP_BUILDS: tuple[str, ...] = ("project", "casadi")
 #: What ``compiled`` compiles (:attr:`SolverOptions.generate`).
 GENERATE = ("solver", "functions")
+#: When the real-time iteration prepares its next step (:attr:`SolverOptions.preparation`).
+PREPARATIONS = ("auto", "manual")
 _PLUGINS = {"sqp": "sqpmethod", "rti": "sqpmethod", "ipopt": "ipopt"}
 #: Default deployment deadline per step as a fraction of the sample period T_s (the variant
 #: records' default): 0.4 x 50 ms = 20 ms leaves 30 ms of every period for state estimation,
@@ -131,6 +133,10 @@ class SolverOptions:
             No effect on the uncompiled and ``"functions"`` paths.
         deadline_s: deployment deadline per step (wall s from the call of ``predict``); None or
             ``math.inf``: none (evaluation: iteration limits only).
+        preparation: when ``rti`` prepares the next step (``controllers.rti``): ``"auto"``
+            (default) at the end of ``predict``; ``"manual"`` when the control loop calls
+            ``NMPCPolicy.prepare()`` after applying the action, so that ``predict`` does only the
+            feedback (a ``predict`` without it prepares first). No effect on other solvers.
         termination: ``"sqpmethod"`` or ``"kkt"`` (:data:`TERMINATIONS`, module doc; applies to
             ``sqp``, and to the SQP iterations after a real-time iteration that is not a
             solution; IPOPT ignores it); None: the variant record's (``NMPCSettings``; a
@@ -149,6 +155,7 @@ class SolverOptions:
     daqp: str = "project"
     deadline_s: float | None = None
     termination: str | None = None
+    preparation: str = "auto"
 
     def __post_init__(self) -> None:
         if self.name not in SOLVERS:
@@ -176,6 +183,8 @@ class SolverOptions:
             raise ValueError(f"daqp must be one of {DAQP_BUILDS}, got {self.daqp!r}")
         if self.qpsol not in QPSOLS:
             raise ValueError(f"qpsol must be one of {QPSOLS}, got {self.qpsol!r}")
+        if self.preparation not in PREPARATIONS:
+            raise ValueError(f"preparation must be one of {PREPARATIONS}, got {self.preparation!r}")
         if self.termination is not None and self.termination not in TERMINATIONS:
             raise ValueError(f"termination must be one of {TERMINATIONS} or None, got {self.termination!r}")
         if self.deadline_s is not None and (not is_real(self.deadline_s) or math.isnan(self.deadline_s)

@@ -79,7 +79,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # default; for the paper's variants the same as compiled)
     "compiled_sqpmethod": {"solver": "sqp", "compiled": True, "termination": "sqpmethod"},
     "functions": {"solver": "sqp", "compiled": True, "generate": "functions"},
-    "rti": {"solver": "rti", "compiled": True},
+    # the real-time iteration's feedback: the loop calls prepare() after each predict, outside
+    # the timed call (controllers.rti); its preparation is timed apart (prepare_median_ms)
+    "rti": {"solver": "rti", "compiled": True, "preparation": "manual"},
     "ipopt": {"solver": "ipopt", "compiled": False},
 }
 #: The configurations run by default (``sqp_single`` only on request: for the paper's variants it
@@ -94,7 +96,7 @@ MISMATCH = {"payload_mass": (0.0, 100.0), "rolling_resistance": (0.0, 0.02),
             "torque_noise_std": (0.0, 1.0), "integrator": "rk4", "substeps": 4}
 RANDOM_RANGE = (0.12, 0.3)
 TARGETS = {"retry_pct_paper": 0.0, "retry_pct_random": 0.5, "p99_ms_recovery": 1.0,
-           "median_ms_compiled_improved": 0.25, "median_ms_rti": 0.15,
+           "median_ms_compiled_improved": 0.25, "rti_feedback_to_compiled": 0.5,
            "median_ms_footprint": 1.0, "p99_ms_footprint": 5.0, "agreement_m": 1e-6}
 
 
@@ -111,6 +113,7 @@ class Run:
     missed: int = 0
     failed: int = 0
     e_lat: list[list[float]] = field(default_factory=list)
+    prepare: list[float] = field(default_factory=list)  # wall s of prepare() (real-time iteration)
 
     def summary(self, budget_s: float) -> dict[str, Any]:
         """Statistics in ms and counts (``budget_s``: the step budget, for the overrun share)."""
@@ -131,6 +134,7 @@ class Run:
             "deadline_missed_pct": 100.0 * self.missed / n, "failed_steps": self.failed,
             "cpu_over_budget_pct": 100.0 * float(np.mean(cpu > b)) if math.isfinite(b) else 0.0,
             "wall_over_budget_pct": 100.0 * float(np.mean(wall > b)) if math.isfinite(b) else 0.0,
+            "prepare_median_ms": 1e3 * float(np.median(self.prepare)) if self.prepare else None,
         }
 
 
@@ -148,6 +152,10 @@ def run_loops(env: gym.Env, pol: NMPCPolicy, episodes: list[dict[str, Any]], run
             action, _ = pol.predict(obs)
             run.wall.append(time.perf_counter() - t0)
             run.cpu.append(time.thread_time() - c0)
+            if pol.settings.solver.preparation == "manual":  # between samples, not timed with predict
+                t0 = time.perf_counter()
+                pol.prepare()
+                run.prepare.append(time.perf_counter() - t0)
             info = pol.last_info
             status = info["status"]
             if status.startswith("ipopt (cold start)"):
@@ -202,6 +210,7 @@ def bench_ratios(variants: list[str], configs: list[str], n_samples: int,
                 action, _ = pols[c].predict(obs[c])
                 walls[c].append(time.perf_counter() - t0)
                 cpus[c].append(time.thread_time() - c0)
+                pols[c].prepare()  # the real-time iteration's preparation, not timed
                 obs[c], _, term, trunc, _ = envs[c].step(action)
                 done[c] = term or trunc
         med = {c: float(np.median(walls[c][1:])) * 1e3 for c in configs}  # warm steps
@@ -332,6 +341,17 @@ def to_markdown(result: dict[str, Any]) -> str:
                     f"{r['cold_starts']} | {r['deadline_missed']} | "
                     f"{r.get('max_abs_de_lat_vs_reference_m', float('nan')):.1e} | "
                     f"{'yes' if r['compiled'] else 'no'} | {r['build_s']:.1f} |")
+    rti_rows = rti_summary(result)
+    if rti_rows:
+        lines += ["", "## Real-time iteration: feedback against the default SQP step", "",
+                  "`rti` is timed on the feedback alone (`predict`; the loop calls `prepare()` "
+                  "after it, timed apart). Worst wall median over the scenarios, each configuration "
+                  f"alone; target: feedback <= {TARGETS['rti_feedback_to_compiled']} x compiled.", "",
+                  "| variant | rti feedback median ms | compiled median ms | ratio | rti prepare "
+                  "median ms | side by side ratio |", "|---|---|---|---|---|---|"]
+        for variant, r in rti_rows.items():
+            lines.append(f"| {variant} | {r['feedback_ms']:.3f} | {r['compiled_ms']:.3f} | "
+                         f"{r['ratio']:.2f} | {r['prepare_ms']:.3f} | {r['side_by_side_ratio']:.2f} |")
     if result.get("campaigns"):
         lines += ["", f"## Campaigns, default configuration ({DEFAULT})", "",
                   "Failed: steps not solved (their action is a fallback's; with a deadline an "
@@ -355,6 +375,23 @@ def to_markdown(result: dict[str, Any]) -> str:
               f"Available in CasADi: {fat['available_in_casadi']}; benchmarked: "
               f"{fat['benchmarked']}. {fat['reason']}", ""]
     return "\n".join(lines) + "\n"
+
+
+def rti_summary(result: dict[str, Any]) -> dict[str, dict[str, float]]:
+    """Per variant with both ``rti`` and ``compiled`` alone: the worst wall median of the
+    feedback and of the SQP step over the scenarios, their ratio, the median preparation, and
+    the side-by-side ratio."""
+    out = {}
+    for variant, by_cfg in result.get("paper", {}).items():
+        if "rti" not in by_cfg or DEFAULT not in by_cfg:
+            continue
+        fb = max(r["wall_median_ms"] for r in by_cfg["rti"].values())
+        sqp = max(r["wall_median_ms"] for r in by_cfg[DEFAULT].values())
+        prep = max((r.get("prepare_median_ms") or float("nan")) for r in by_cfg["rti"].values())
+        side = result.get("side_by_side", {}).get(variant, {}).get("rti", {})
+        out[variant] = {"feedback_ms": fb, "compiled_ms": sqp, "ratio": fb / sqp, "prepare_ms": prep,
+                        "side_by_side_ratio": side.get("ratio_to_compiled", float("nan"))}
+    return out
 
 
 def readme_block(result: dict[str, Any], command: str) -> str:

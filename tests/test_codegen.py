@@ -17,6 +17,7 @@ from controllers import codegen
 from controllers.cache import cache_entries, cache_libraries
 from controllers.nlp import CACHE_ENV, GeneratedStep
 from controllers.nmpc import NMPCPolicy
+from controllers.rti import RTIStep
 from controllers.solvers import SolverOptions
 
 HORIZON = 4  # a small NLP: generated and compiled in seconds
@@ -51,14 +52,19 @@ def test_generated_solver_gives_the_closed_loop_of_sqpmethod(shared_cache, monke
     monkeypatch.setenv(CACHE_ENV, str(shared_cache))
     env = gym.make("CorridorTracking-v0", scenario="recovery_line")
     gen = NMPCPolicy.from_env(env, variant="improved", solver=solver, horizon=HORIZON, compiled=True)
-    assert isinstance(gen.problem.step, GeneratedStep) and gen.problem.compiled
+    assert gen.problem.compiled
+    if solver == "rti":  # the preparation/feedback split, compiled (controllers.rti)
+        assert gen.problem.rti.compiled and isinstance(gen.problem.step, RTIStep)
+    else:
+        assert isinstance(gen.problem.step, GeneratedStep)
     plain = NMPCPolicy.from_env(env, variant="improved", solver=solver, horizon=HORIZON, compiled=False)
     a_gen, s_gen = closed_loop(gen)
     a_plain, s_plain = closed_loop(plain)
     np.testing.assert_allclose(a_gen, a_plain, rtol=0, atol=1e-9)
     assert s_gen == s_plain  # the same verdicts, fallbacks and kinds of status on every step
     assert sum(s[0] for s in s_gen) >= 0.9 * len(s_gen)
-    assert gen.last_info["iterations"] == 0  # generated code does not report its iterations
+    # generated code does not report its iterations; a real-time iteration is one
+    assert gen.last_info["iterations"] == (1 if solver == "rti" else 0)
     # a second controller in the process loads the same library (not built again) and
     # interleaved with the first gives the same numbers (the library's memory is set up per call)
     again = NMPCPolicy.from_env(env, variant="improved", solver=solver, horizon=HORIZON, compiled=True)
@@ -199,20 +205,37 @@ def test_generated_status_is_the_kkt_check_and_can_fail(shared_cache, monkeypatc
 
 
 @needs_cc
-def test_export_c_builds_without_python_and_replays_the_episode(tmp_path):
+@pytest.mark.parametrize("solver", ["sqp", "rti"])
+def test_export_c_builds_without_python_and_replays_the_episode(tmp_path, solver):
+    """The exported solver replays the Python controller's calls to 1e-6 N m (SQP solves; with
+    the real-time iteration its preparations and feedbacks too), in one thread and in four at
+    once (each with its own solver: the interface is re-entrant), and times the feedback
+    against an SQP solve from the same warm start."""
     from corridor_nmpc.cli import main
 
     out = tmp_path / "nmpc"
-    assert main(["export-c", "--variant", "improved", "--out", str(out), "--horizon", str(HORIZON),
-                 "--steps", "60"]) == 0
-    for name in ("Makefile", "README.md", "nmpc_layout.h", "nmpc_api.c", "nmpc_step_gen.c",
-                 "example.c", "replay.c", "episode.txt", "include/daqp/api.h", "daqp/src/utils.c",
-                 "daqp/LICENSE"):
+    assert main(["export-c", "--variant", "improved", "--solver", solver, "--out", str(out),
+                 "--horizon", str(HORIZON), "--steps", "60"]) == 0
+    names = ["Makefile", "README.md", "nmpc_layout.h", "nmpc_api.c", "nmpc_api.h", "nmpc_step_gen.c",
+             "example.c", "replay.c", "episode.txt", "include/daqp/api.h", "daqp/src/utils.c", "daqp/LICENSE"]
+    if solver == "rti":
+        names += ["rti.c", "rti.h", "rti_functions.c", "rti_functions.h"]
+    for name in names:
         assert (out / name).is_file(), name
-    assert "#define NMPC_LAYOUT_VERSION 1" in (out / "nmpc_layout.h").read_text()
+    assert "#define NMPC_LAYOUT_VERSION 2" in (out / "nmpc_layout.h").read_text()
+    assert f"#define NMPC_HAS_RTI {int(solver == 'rti')}" in (out / "nmpc_api.h").read_text()
+    assert "@{" not in "".join((out / n).read_text() for n in names if not n.endswith((".txt", "LICENSE")))
+    events = [line.split()[0] for line in (out / "episode.txt").read_text().splitlines()[1:]]
+    assert set(events) == ({"S"} if solver == "sqp" else {"P", "F"} | ({"S"} & set(events)))
     test = subprocess.run(["make", "-s", "-C", str(out), "test"], capture_output=True, text=True)
     assert test.returncode == 0, test.stdout + test.stderr
     assert " 0 above 1e-06" in test.stdout
+    threads = subprocess.run(["make", "-s", "-C", str(out), "threads"], capture_output=True, text=True)
+    assert threads.returncode == 0, threads.stdout + threads.stderr
+    assert threads.stdout.count(" 0 above 1e-06") == 4
+    if solver == "rti":
+        bench = subprocess.run(["make", "-s", "-C", str(out), "bench"], capture_output=True, text=True)
+        assert bench.returncode == 0 and "feedback / that solve" in bench.stdout, bench.stdout
     ldd = subprocess.run(["ldd", str(out / "replay")], capture_output=True, text=True).stdout
     assert "casadi" not in ldd and "python" not in ldd
     build = subprocess.run(["make", "-s", "-C", str(out), "example"], capture_output=True, text=True)
@@ -220,9 +243,10 @@ def test_export_c_builds_without_python_and_replays_the_episode(tmp_path):
     assert subprocess.run([str(out / "example")], capture_output=True).returncode == 0
     # a recorded torque moved by 1e-5 N m: the replay fails
     lines = (out / "episode.txt").read_text().splitlines()
-    vals = lines[5].split()
+    row = next(i for i, line in enumerate(lines[1:], 1) if line.startswith(("S", "F")) and i > 3)
+    vals = lines[row].split()
     vals[-1] = repr(float(vals[-1]) + 1e-5)
-    lines[5] = " ".join(vals)
+    lines[row] = " ".join(vals)
     (out / "episode.txt").write_text("\n".join(lines) + "\n")
     bad = subprocess.run(["make", "-s", "-C", str(out), "test"], capture_output=True, text=True)
     assert bad.returncode != 0 and " 1 above 1e-06" in bad.stdout
@@ -249,6 +273,7 @@ BUILD = """
 import gymnasium as gym, corridor_env
 from controllers.nlp import GeneratedStep
 from controllers.nmpc import NMPCPolicy
+from controllers.rti import RTIStep
 env = gym.make("CorridorTracking-v0", scenario="recovery_line")
 pol = NMPCPolicy.from_env(env, variant="standard", horizon=4, compiled=True)
 assert isinstance(pol.problem.step, GeneratedStep)

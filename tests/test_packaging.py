@@ -74,6 +74,11 @@ def test_wheel_ships_the_packages_with_py_typed_and_the_license(wheel):
     # the DAQP sources the generated solvers are compiled with, and their licence
     assert {"controllers/daqp/LICENSE", "controllers/daqp/README.md", "controllers/daqp/src/utils.c",
             "controllers/daqp/include/daqp/api.h"} <= names
+    # the C templates the compiled paths and export-c render
+    templates = {f"controllers/templates/{p.name}" for p in (ROOT / "controllers" / "templates").iterdir()}
+    templates |= {f"corridor_nmpc/templates/export/{p.name}"
+                  for p in (ROOT / "corridor_nmpc" / "templates" / "export").iterdir()}
+    assert templates and templates <= names, sorted(templates - names)
     licence = [n for n in names if n.endswith(".dist-info/licenses/LICENSE")]
     assert len(licence) == 1
     with zipfile.ZipFile(wheel) as z:

@@ -127,8 +127,8 @@ def test_stepped_sqp_stops_on_a_zero_step(monkeypatch):
     solve = pol._solve
     calls = []
 
-    def stuck(prob, P, guess):
-        res = solve(prob, P, guess)
+    def stuck(prob, P, guess, state=None):
+        res = solve(prob, P, guess, state)
         calls.append(prob)
         if prob is pol.problem and len(calls) > 1:  # from the second call on: no step
             res.w, res.success = guess[0].copy(), False
@@ -172,8 +172,8 @@ def test_stepped_sqp_stops_iterating_at_the_deployment_deadline(monkeypatch):
     monkeypatch.undo()
     starts = []
     solve = pol._solve
-    monkeypatch.setattr(pol, "_solve", lambda prob, P, guess: starts.append(guess[0].copy()) or
-                        solve(prob, P, guess))
+    monkeypatch.setattr(pol, "_solve", lambda prob, P, guess, state=None: starts.append(guess[0].copy())
+                        or solve(prob, P, guess, state))
     obs, *_ = env.step(action)
     pol.predict(obs)
     assert pol.last_info["success"] and next(iter(pol._memory[0].values())).plan is None
@@ -212,8 +212,8 @@ def test_a_plain_failure_after_an_interruption_restarts_from_the_plan(monkeypatc
     monkeypatch.setattr(pol, "_time_left", lambda: 60.0)
     solve = pol._solve
 
-    def failing(prob, P, guess):
-        res = solve(prob, P, guess)
+    def failing(prob, P, guess, state=None):
+        res = solve(prob, P, guess, state)
         res.success = False
         return res
 

@@ -82,8 +82,11 @@ CONFIGS = {
 def test_policies_in_threads_act_as_one_after_the_other(cache, monkeypatch, config):
     monkeypatch.setenv("CORRIDOR_NMPC_CACHE", str(cache))
     policies = _policies(compiled=True, **CONFIGS[config])
-    assert all(isinstance(p.problem.step._fn, codegen.GeneratedFunction) for p in policies)
-    assert all(p.problem.step._fn.thread_safe for p in policies)
+    if config == "rti":  # the preparation/feedback split: caller-owned C states, re-entrant
+        assert all(p.problem.rti.compiled for p in policies)
+    else:
+        assert all(isinstance(p.problem.step._fn, codegen.GeneratedFunction) for p in policies)
+        assert all(p.problem.step._fn.thread_safe for p in policies)
     sequential = [_episode(p, i) for i, p in enumerate(policies)]
     assert not np.array_equal(sequential[0][0], sequential[2][0])  # different episodes
     for run in _in_threads(policies):
