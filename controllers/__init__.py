@@ -26,16 +26,19 @@ _HOME = {
     "ControllerSpec": "controllers.registry", "controller_spec": "controllers.registry",
     "make_controller": "controllers.registry",
     "RLPolicy": "controllers.rl",
+    "ILPolicy": "controllers.imitation", "SafeILPolicy": "controllers.safe_imitation",
     "SOLVERS": "controllers.solvers", "SolverOptions": "controllers.solvers",
 }
 
 if TYPE_CHECKING:
     from controllers.base import Controller, PolicyInfo
+    from controllers.imitation import ILPolicy
     from controllers.kanayama import KanayamaPolicy
     from controllers.nmpc import NMPCPolicy
     from controllers.nmpc_settings import NMPCSettings, settings_from_env
     from controllers.registry import CONTROLLERS, REGISTRY, ControllerSpec, controller_spec, make_controller
     from controllers.rl import RLPolicy
+    from controllers.safe_imitation import SafeILPolicy
     from controllers.solvers import SOLVERS, SolverOptions
 
 
@@ -52,5 +55,6 @@ def __dir__() -> list[str]:
 
 
 __all__ = ["__version__", "DISTRIBUTION", "CONTROLLERS", "REGISTRY", "Controller", "ControllerSpec",
-           "KanayamaPolicy", "NMPCPolicy", "NMPCSettings", "PolicyInfo", "RLPolicy", "SOLVERS",
+           "ILPolicy", "KanayamaPolicy", "NMPCPolicy", "NMPCSettings", "PolicyInfo", "RLPolicy", "SOLVERS",
+           "SafeILPolicy",
            "SolverOptions", "controller_spec", "make_controller", "settings_from_env"]

@@ -3,9 +3,11 @@
 :data:`REGISTRY` maps each name to its record; :data:`CONTROLLERS` lists the names. A record names a
 factory ``env, **kwargs -> controller`` as ``"module:attribute"``, imported only when the controller
 is built, and the fixed keywords it is called with. The table holds ``nmpc_<variant>`` for every
-NMPC variant (:func:`nmpc_variant_names`), ``kanayama`` and ``kanayama_tl`` and ``rl_<model>`` for
-every shipped model (:func:`controllers.rl.shipped_models`); a path to a model directory is accepted
-wherever a name is. :func:`make_controller` builds one (overrides go to its factory);
+NMPC variant (:func:`nmpc_variant_names`), ``kanayama`` and ``kanayama_tl``, ``rl_<model>`` for
+every shipped model (:func:`controllers.rl.shipped_models`) and the imitation baselines
+``il_nmpc_improved`` and ``il_nmpc_improved_safe`` (:mod:`controllers.imitation`; they load
+``models/il_nmpc_improved/seed_K`` when built); a path to an RL or imitation model directory is
+accepted wherever a name is. :func:`make_controller` builds one (overrides go to its factory);
 :func:`controller_spec` gives a picklable factory for ``evaluate``.
 """
 
@@ -18,14 +20,15 @@ from pathlib import Path
 from typing import Any
 
 from controllers.base import Controller
+from controllers.imitation import il_model_seeds, is_il_model_dir
 from controllers.rl import is_model_dir, model_seeds, shipped_models
 
-FAMILIES = ("nmpc", "kanayama", "rl")
+FAMILIES = ("nmpc", "kanayama", "rl", "imitation")
 
 
 @dataclass(frozen=True)
 class ControllerEntry:
-    """One registered controller: its name, family (``nmpc``, ``kanayama``, ``rl``), factory as
+    """One registered controller: its name, family (``nmpc``, ``kanayama``, ``rl``, ``imitation``), factory as
     ``"module:attribute"`` (called as ``factory(env, **kwargs, **overrides)``) and a description."""
 
     name: str
@@ -69,6 +72,10 @@ _NMPC = "controllers.nmpc:NMPCPolicy.from_env"
 OFFSET_FREE_VARIANTS = ("improved", "standard")
 _KANAYAMA = "controllers.kanayama:KanayamaPolicy.from_env"
 _RL = "controllers.registry:load_rl_policy"
+_IL = "controllers.imitation:ILPolicy.from_env"
+_IL_SAFE = "controllers.safe_imitation:SafeILPolicy.from_env"
+#: Imitation model families registered as ``il_<name>`` and ``il_<name>_safe`` (corridor_nmpc.imitation).
+IMITATION_MODELS = ("il_nmpc_improved",)
 
 
 def _table() -> dict[str, ControllerEntry]:
@@ -85,6 +92,15 @@ def _table() -> dict[str, ControllerEntry]:
     ]
     entries += [ControllerEntry(f"rl_{m}", "rl", _RL, {"model": m}, f"shipped RL model {m!r}")
                 for m in shipped_models()]
+    for m in IMITATION_MODELS:
+        expert = m.removeprefix("il_")
+        entries += [
+            ControllerEntry(m, "imitation", _IL, {"model": m},
+                            f"imitation of {expert} (DAgger), first input of the predicted plan"),
+            ControllerEntry(f"{m}_safe", "imitation", _IL_SAFE, {"model": m},
+                            f"imitation of {expert}, whole plan checked; falls back to the shifted "
+                            f"previous plan, then {expert}"),
+        ]
     return {e.name: e for e in entries}
 
 
@@ -97,6 +113,7 @@ NMPC_NAMES: tuple[str, ...] = tuple(n for n, e in REGISTRY.items() if e.family =
 #: ``kanayama*`` name -> gain rule of :class:`controllers.KanayamaPolicy`.
 KANAYAMA_NAMES: dict[str, str] = {n: e.kwargs["gains"] for n, e in REGISTRY.items() if e.family == "kanayama"}
 RL_NAMES: tuple[str, ...] = tuple(n for n, e in REGISTRY.items() if e.family == "rl")
+IMITATION_NAMES: tuple[str, ...] = tuple(n for n, e in REGISTRY.items() if e.family == "imitation")
 
 
 def names(family: str | None = None) -> tuple[str, ...]:
@@ -107,8 +124,8 @@ def names(family: str | None = None) -> tuple[str, ...]:
 
 
 def entry(name: str) -> ControllerEntry:
-    """The record of a registered name, or an ``rl`` record for a path to a model directory;
-    ValueError naming ``name`` otherwise."""
+    """The record of a registered name, or an ``rl`` (``imitation``) record for a path to an RL
+    (imitation) model directory; ValueError naming ``name`` otherwise."""
     if not isinstance(name, str):
         raise TypeError(f"controller name must be a str, got {type(name).__name__}")
     if name in REGISTRY:
@@ -116,6 +133,9 @@ def entry(name: str) -> ControllerEntry:
     path = Path(name).expanduser()
     if path.is_dir() and (is_model_dir(path) or model_seeds(path)):
         return ControllerEntry(name, "rl", _RL, {"model": str(path.resolve())}, f"RL model {path}")
+    if path.is_dir() and (is_il_model_dir(path) or il_model_seeds(path)):
+        return ControllerEntry(name, "imitation", _IL, {"model": str(path.resolve())},
+                               f"imitation model {path}")
     raise ValueError(f"controller must be one of {list(CONTROLLERS)} or a model directory, got {name!r}")
 
 
@@ -156,7 +176,8 @@ def controller_spec(name: str, **overrides: Any) -> ControllerSpec:
     return ControllerSpec(name, dict(overrides), controller_env_kwargs(name))
 
 
-__all__ = ["CONTROLLERS", "FAMILIES", "KANAYAMA_NAMES", "NMPC_NAMES", "REGISTRY", "RL_NAMES",
+__all__ = ["CONTROLLERS", "FAMILIES", "IMITATION_MODELS", "IMITATION_NAMES", "KANAYAMA_NAMES", "NMPC_NAMES",
+           "REGISTRY", "RL_NAMES",
            "ControllerEntry", "ControllerSpec", "check_name", "controller_env_kwargs", "controller_spec",
            "entry", "load_rl_policy", "make_controller", "names", "nmpc_variant_names"]
 

@@ -184,7 +184,7 @@ def test_installed_wheel_finds_its_models_from_another_directory(wheel, tmp_path
     assert out["env_kwargs"] == json.loads((seed0 / "env_kwargs.json").read_text())
     assert "policy.pth" in out["zip"] and "data" in out["zip"]
     shipped = sorted(f"{d.parent.name}/{d.name.removeprefix('seed_')}"
-                     for d in (ROOT / "models").glob("*/seed_*"))
+                     for d in (ROOT / "models").glob("*/seed_*") if (d / "model.zip").is_file())
     assert sorted(out["actions"]) == shipped
     assert all(len(a) == 2 and all(-1.0 <= x <= 1.0 for x in a) for a in out["actions"].values())
 
