@@ -58,7 +58,8 @@ import numpy as np
 from controllers.cache import DAQP_LIBRARY_PREFIX
 from controllers.solvers import DAQP_BUILDS
 
-__all__ = ["CODEGEN_FLAGS", "DAQP_DIRECTORY", "DAQP_FLAGS", "LIB_SUFFIX",
+__all__ = ["CODEGEN_FLAGS", "DAQP_DIRECTORY", "DAQP_FLAGS", "DAQP_PATCHES", "LIB_SUFFIX", "apply_patch",
+           "daqp_sources", "upstream_daqp_digests", "render_template",
            "build_daqp_library", "calls_daqp", "casadi_directory", "compile_command",
            "compile_daqp_objects", "compile_library", "daqp_commands", "daqp_library_name",
            "daqp_signature",
@@ -67,6 +68,9 @@ __all__ = ["CODEGEN_FLAGS", "DAQP_DIRECTORY", "DAQP_FLAGS", "LIB_SUFFIX",
 
 logger = logging.getLogger(__name__)
 
+#: The CasADi versions whose generated C the patches here (:func:`thread_local_memory`,
+#: :func:`hot_start_daqp`) are tested on; pyproject.toml pins CasADi to them.
+CASADI_VERSIONS = ("3.8.2",)
 #: Optimisation flags of the generated solvers: -O1 compiles ``improved`` in about 21 s (quiet
 #: 2-core machine) with 0.7 GB of compiler memory; -O3 needs about twice the memory.
 CODEGEN_FLAGS = ("-O1",)
@@ -74,6 +78,8 @@ CODEGEN_FLAGS = ("-O1",)
 LIB_SUFFIX = ".so"
 #: The project's copy of DAQP (``src/``, headers in ``include/daqp``; its README says what differs).
 DAQP_DIRECTORY = Path(__file__).resolve().parent / "daqp"
+#: The C the project writes (hot start, the real-time iteration), as template files.
+TEMPLATE_DIRECTORY = Path(__file__).resolve().parent / "templates"
 #: Flags of the DAQP sources: -O3 vectorises the contiguous loops of its setup;
 #: ``-ffp-contract=off`` keeps every product and sum separately rounded (no fused multiply-add,
 #: which some targets contract by default): the rounding of a build of DAQP without fused
@@ -197,66 +203,20 @@ _COLD_BOUNDS = "    d->daqp.sense[i] = d_qp->lbx[i]==d_qp->ubx[i] ? 5 : 0;\n"
 _COLD_ROWS = "    d->daqp.sense[p_qp->nx+i] = d_qp->lba[i]==d_qp->uba[i] ? 5 : 0;\n"
 _SETUP = "  flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));\n  if (flag<0) return 1;\n"
 _SOLVE = "  daqp_solve(&d->res,&d->work);\n"
-_HOT_HELPERS = """/* Hot start of DAQP (corridor-nmpc): the initial working set is read from the QP's dual
-   guess (lam < 0: the lower bound active, lam > 0: the upper one; a bound beyond +-1e20 is never
-   marked); DAQP's sense flags: 1 active, 2 at the lower bound, 4 immutable (an equality). */
-static int corridor_hot_sense(const casadi_real* lam, const casadi_real* lb, const casadi_real* ub,
-                              casadi_int i) {
-  if (!lam) return 0;
-  if (lam[i] < 0 && lb[i] > -1e20) return 3;
-  if (lam[i] > 0 && ub[i] < 1e20) return 1;
-  return 0;
-}
-/* 1 when the hot start marked an inequality active (else the cold retries cannot help). */
-static int corridor_any_hot(const struct casadi_daqp_data* d) {
-  casadi_int i;
-  const struct casadi_qp_prob* p_qp = d->prob->qp;
-  for (i=0;i<p_qp->nx+p_qp->na;++i) if (d->daqp.sense[i]==1 || d->daqp.sense[i]==3) return 1;
-  return 0;
-}
-/* The cold working set (CasADi's): the equalities only. */
-static void corridor_cold_sense(struct casadi_daqp_data* d) {
-  casadi_int i;
-  const struct casadi_qp_prob* p_qp = d->prob->qp;
-  struct casadi_qp_data* d_qp = d->qp;
-  for (i=0;i<p_qp->nx;++i) d->daqp.sense[i] = d_qp->lbx[i]==d_qp->ubx[i] ? 5 : 0;
-  for (i=0;i<p_qp->na;++i) d->daqp.sense[p_qp->nx+i] = d_qp->lba[i]==d_qp->uba[i] ? 5 : 0;
-}
-"""
-_HOT_SETUP = """  int corridor_hot = corridor_any_hot(d);
-  flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));
-  if (corridor_hot && flag==EXIT_OVERDETERMINED_INITIAL) {  /* hot set dependent: start cold */
-    free_daqp_ldp(&d->work);
-    corridor_cold_sense(d);
-    corridor_hot = 0;
-    d->work.settings = (DAQPSettings*) (&p->settings);
-    flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));
-  }
-  if (flag<0) {  /* setup_daqp frees its workspace on failure, not the LDP */
-    free_daqp_ldp(&d->work);
-    return 1;
-  }
-"""
-_HOT_SOLVE = """  daqp_solve(&d->res,&d->work);
-  if (corridor_hot && d->res.exitflag!=EXIT_OPTIMAL) {  /* not optimal from the hot set: cold */
-    d->work.settings = 0;
-    free_daqp_workspace(&d->work);
-    free_daqp_ldp(&d->work);
-    corridor_cold_sense(d);
-    d->work.settings = (DAQPSettings*) (&p->settings);
-    flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));
-    if (flag<0) {
-      free_daqp_ldp(&d->work);
-      return 1;
-    }
-    daqp_solve(&d->res,&d->work);
-  }
-"""
+
+
+#: The C the hot start puts into CasADi's generated DAQP call (controllers/templates): helpers
+#: before the call, the setup and the solve in place of CasADi's.
+_HOT_TEMPLATES = ("hot_start_helpers.c", "hot_start_setup.c", "hot_start_solve.c")
+
+
+def _hot_start_code() -> tuple[str, str, str]:
+    return tuple((TEMPLATE_DIRECTORY / name).read_text() for name in _HOT_TEMPLATES)  # type: ignore[return-value]
 
 
 def hot_start_signature() -> str:
     """A digest of the hot-start patch (part of the cache key of the generated solvers)."""
-    return hashlib.sha256("\0".join((_HOT_HELPERS, _HOT_SETUP, _HOT_SOLVE)).encode()).hexdigest()[:16]
+    return hashlib.sha256("\0".join(_hot_start_code()).encode()).hexdigest()[:16]
 
 
 def hot_start_daqp(source: str) -> str:
@@ -270,20 +230,110 @@ def hot_start_daqp(source: str) -> str:
                                           "corridor_hot_sense(d_qp->lam_x0, d_qp->lbx, d_qp->ubx, i);\n")
     source = source.replace(_COLD_ROWS, "    d->daqp.sense[p_qp->nx+i] = d_qp->lba[i]==d_qp->uba[i] ? 5 : "
                                         "corridor_hot_sense(d_qp->lam_a0, d_qp->lba, d_qp->uba, i);\n")
-    source = source.replace(_SETUP, _HOT_SETUP).replace(_SOLVE, _HOT_SOLVE)
+    helpers, setup, solve = _hot_start_code()
+    source = source.replace(_SETUP, setup).replace(_SOLVE, solve)
     i = source.index(_DAQP_SOLVE)
-    return source[:i] + _HOT_HELPERS + source[i:]
+    return source[:i] + helpers + source[i:]
+
+
+#: The patches of the project's DAQP against upstream DAQP 0.5.1 (``controllers/daqp``: upstream's
+#: files unmodified, their digests in ``UPSTREAM.sha256``), applied in this order by
+#: :func:`daqp_sources`.
+DAQP_PATCHES = ("skip_zero_blocks.patch",)
+
+
+def apply_patch(text: str, patch: str) -> str:
+    """``text`` with the unified diff ``patch`` (of one file) applied, every hunk's context and
+    removed lines matched exactly (no fuzz, no offset); ValueError naming the hunk otherwise. The
+    project's own applier: no ``patch`` tool is needed on a user's machine."""
+    lines = text.splitlines(keepends=True)
+    body = patch.splitlines(keepends=True)
+    out: list[str] = []
+    pos = 0
+    header = re.compile(r"^@@ -(\d+)(?:,(\d+))? \+\d+(?:,\d+)? @@")
+    k = 0
+    while k < len(body) and not body[k].startswith("@@"):
+        k += 1
+    if k == len(body):
+        raise ValueError("the patch has no hunk")
+    while k < len(body):
+        m = header.match(body[k])
+        if m is None:
+            raise ValueError(f"patch line {k + 1}: not a hunk header: {body[k].rstrip()!r}")
+        old_start, old_len = int(m.group(1)), int(m.group(2) or 1)
+        k += 1
+        expected, new = [], []
+        tag = ""
+        while k < len(body) and not body[k].startswith("@@"):
+            line = body[k]
+            k += 1
+            if line.startswith("\\"):  # "\ No newline at end of file": the previous line's side
+                for seq in ((expected,) if tag == "-" else (new,) if tag == "+" else (expected, new)):
+                    if seq and seq[-1].endswith("\n"):
+                        seq[-1] = seq[-1][:-1]
+                continue
+            tag, rest = line[:1], line[1:]
+            if tag in (" ", "-"):
+                expected.append(rest)
+            if tag in (" ", "+"):
+                new.append(rest)
+            if tag not in (" ", "-", "+"):
+                raise ValueError(f"patch line {k}: not a hunk line: {line.rstrip()!r}")
+        start = old_start - 1 if old_len else old_start
+        if len(expected) != old_len or start < pos or lines[start:start + old_len] != expected:
+            raise ValueError(f"hunk at line {old_start} does not apply: the file differs from the "
+                             "one the patch was made against")
+        out += lines[pos:start]
+        out += new
+        pos = start + old_len
+    return "".join(out + lines[pos:])
+
+
+def upstream_daqp_digests() -> dict[str, str]:
+    """Upstream DAQP 0.5.1's files (path relative to ``controllers/daqp``) and their SHA-256,
+    as ``UPSTREAM.sha256`` lists them."""
+    out = {}
+    for line in (DAQP_DIRECTORY / "UPSTREAM.sha256").read_text().splitlines():
+        if line.strip():
+            digest, name = line.split(maxsplit=1)
+            out[name.strip()] = digest
+    return out
+
+
+def daqp_sources(directory: Path) -> list[Path]:
+    """Write the project's DAQP sources into ``directory/src``: upstream's, with
+    :data:`DAQP_PATCHES` applied (:func:`apply_patch`; ValueError when one does not apply);
+    returns the ``.c`` files. The headers stay upstream's (``DAQP_DIRECTORY/include``)."""
+    src = Path(directory) / "src"
+    src.mkdir(parents=True, exist_ok=True)
+    texts = {p.name: p.read_text() for p in sorted((DAQP_DIRECTORY / "src").glob("*.c"))}
+    for name in DAQP_PATCHES:
+        patch = (DAQP_DIRECTORY / "patches" / name).read_text()
+        target = re.search(r"^\+\+\+ b/src/(\S+)", patch, re.M)
+        if target is None or target.group(1) not in texts:
+            raise ValueError(f"patch {name}: no source file of DAQP it applies to")
+        try:
+            texts[target.group(1)] = apply_patch(texts[target.group(1)], patch)
+        except ValueError as exc:
+            raise ValueError(f"patch {name}: {exc}") from None
+    out = []
+    for name, text in texts.items():
+        path = src / name
+        path.write_text(text)
+        out.append(path)
+    return out
 
 
 @functools.cache
 def daqp_signature() -> str:
-    """A digest of the project's DAQP sources and :data:`DAQP_FLAGS` (part of the cache key of
-    the generated solvers compiled with them; read once per process)."""
+    """A digest of the project's DAQP: upstream's sources, the patches and :data:`DAQP_FLAGS`
+    (part of the cache key of the generated solvers compiled with them; read once per process)."""
     h = hashlib.sha256(" ".join(DAQP_FLAGS).encode())
-    for path in sorted(DAQP_DIRECTORY.rglob("*")):
-        if path.suffix in (".c", ".h"):
-            h.update(path.relative_to(DAQP_DIRECTORY).as_posix().encode() + b"\0")
-            h.update(path.read_bytes())
+    paths = sorted(p for p in DAQP_DIRECTORY.rglob("*") if p.suffix in (".c", ".h"))
+    paths += [DAQP_DIRECTORY / "patches" / name for name in DAQP_PATCHES]
+    for path in paths:
+        h.update(path.relative_to(DAQP_DIRECTORY).as_posix().encode() + b"\0")
+        h.update(path.read_bytes())
     return h.hexdigest()[:16]
 
 
@@ -293,10 +343,10 @@ def calls_daqp(source: Path) -> bool:
 
 
 def daqp_commands(directory: Path, compiler: str = "gcc") -> tuple[list[list[str]], tuple[Path, ...]]:
-    """The commands that compile the project's DAQP sources into object files in
-    ``directory``, and those files."""
+    """The commands that compile the project's DAQP sources (written, patched, into
+    ``directory``: :func:`daqp_sources`) into object files in ``directory``, and those files."""
     commands, objects = [], []
-    for src in sorted((DAQP_DIRECTORY / "src").glob("*.c")):
+    for src in daqp_sources(directory):
         obj = Path(directory) / f"daqp_{src.stem}.o"
         commands.append([compiler, *DAQP_FLAGS, "-fPIC", "-c", str(src),
                          f"-I{DAQP_DIRECTORY / 'include' / 'daqp'}", "-o", str(obj)])

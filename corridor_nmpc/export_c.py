@@ -178,8 +178,9 @@ def export(variant: str, out: str | Path, solver: str = "sqp", scenario: str = "
         rti.generate_sources(prob, out)
     daqp = codegen.DAQP_DIRECTORY
     shutil.copytree(daqp / "include" / "daqp", out / "include" / "daqp", dirs_exist_ok=True)
-    shutil.copytree(daqp / "src", out / "daqp" / "src", dirs_exist_ok=True)
-    for name in ("LICENSE", "README.md"):
+    codegen.daqp_sources(out / "daqp")  # upstream's, patched
+    shutil.copytree(daqp / "patches", out / "daqp" / "patches", dirs_exist_ok=True)
+    for name in ("LICENSE", "README.md", "UPSTREAM.sha256"):
         shutil.copy2(daqp / name, out / "daqp" / name)
     (out / "nmpc_layout.h").write_text(_layout_header(prob, variant, solver, scenario))
     values = {

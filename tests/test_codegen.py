@@ -322,3 +322,23 @@ def test_the_generated_solvers_of_a_cache_share_one_daqp_library(tmp_path):
     path4, built4, err = build()
     assert path4 == path and not built4 and f"{libs[0].name} is damaged" in err
     assert "compiling" not in err
+
+
+def test_casadi_is_a_version_the_patches_are_tested_on_and_they_apply(tmp_path):
+    """pyproject.toml pins CasADi to the versions the generated-C patches are tested on; on the
+    installed one both patches apply to the solver CasADi generates (a failure here means the
+    pin was widened without them)."""
+    import casadi as ca
+    tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
+    from pathlib import Path
+
+    assert ca.__version__ in codegen.CASADI_VERSIONS
+    project = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())
+    pins = [d for d in project["project"]["dependencies"] if d.startswith("casadi")]
+    assert pins == [f"casadi=={v}" for v in codegen.CASADI_VERSIONS]
+    env = gym.make("CorridorTracking-v0", scenario="recovery_line")
+    plain = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=False)
+    text = plain.problem.checked_step(plain.problem.step.function)
+    source = codegen.generate_source(text, tmp_path).read_text()
+    assert codegen.THREAD_SAFE_MARK in source and "static CORRIDOR_THREAD_LOCAL" in source
+    assert "corridor_hot_sense(d_qp->lam_x0" in source

@@ -101,3 +101,39 @@ def test_a_nonconvex_hessian_is_refused_by_both(libraries):
     H[8, 8] = -1.0  # in the diagonal block
     flags = {k: _solve(lib, H, f, A, lower, upper, 10)[0] for k, lib in libraries.items()}
     assert flags["project"] == flags["casadi"] < 0
+
+
+def test_the_daqp_files_are_upstreams_and_the_patch_applies(tmp_path):
+    """The copy holds upstream DAQP 0.5.1's files unmodified (their digests) and the project's
+    change as a patch that applies exactly; a file that differs from upstream's refuses it."""
+    import hashlib
+
+    digests = codegen.upstream_daqp_digests()
+    assert "src/utils.c" in digests and "include/daqp/api.h" in digests
+    shipped = sorted(p.relative_to(codegen.DAQP_DIRECTORY).as_posix()
+                     for p in codegen.DAQP_DIRECTORY.rglob("*") if p.suffix in (".c", ".h"))
+    assert shipped == sorted(digests)
+    for name, digest in digests.items():
+        assert hashlib.sha256((codegen.DAQP_DIRECTORY / name).read_bytes()).hexdigest() == digest, name
+    sources = codegen.daqp_sources(tmp_path)
+    patched = (tmp_path / "src" / "utils.c").read_text()
+    upstream = (codegen.DAQP_DIRECTORY / "src" / "utils.c").read_text()
+    assert patched != upstream and "corridor-nmpc" in patched and "corridor-nmpc" not in upstream
+    upstream_sources = (codegen.DAQP_DIRECTORY / "src").glob("*.c")
+    assert sorted(p.name for p in sources) == sorted(p.name for p in upstream_sources)
+    patch = (codegen.DAQP_DIRECTORY / "patches" / codegen.DAQP_PATCHES[0]).read_text()
+    removed = next(line[1:] for line in patch.splitlines(keepends=True)
+                   if line.startswith("-") and not line.startswith("---") and ";" in line)
+    with pytest.raises(ValueError, match="does not apply"):  # a line the patch removes differs
+        codegen.apply_patch(upstream.replace(removed, removed.replace(";", " ;"), 1), patch)
+    with pytest.raises(ValueError, match="does not apply"):
+        codegen.apply_patch(patched, patch)  # already applied
+
+
+def test_apply_patch_handles_additions_removals_and_the_end_of_file():
+    text = "a\nb\nc\nd\n"
+    patch = ("--- a/x\n+++ b/x\n@@ -1,2 +1,3 @@\n a\n+a2\n b\n"
+             "@@ -4 +5,2 @@\n-d\n+e\n+f\n\\ No newline at end of file\n")
+    assert codegen.apply_patch(text, patch) == "a\na2\nb\nc\ne\nf"
+    with pytest.raises(ValueError, match="no hunk"):
+        codegen.apply_patch(text, "--- a/x\n+++ b/x\n")

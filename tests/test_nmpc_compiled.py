@@ -186,8 +186,6 @@ def test_a_solver_too_large_to_compile_quickly_runs_uncompiled(tmp_path, monkeyp
     1 GB to compile: it is not compiled (and nothing is written to the cache). With multiple
     shooting, its default, each body row depends on its own state only and the same variant is
     within the limit."""
-    import casadi as ca
-
     from controllers.nlp import JIT_MAX_INSTRUCTIONS
 
     monkeypatch.setenv(CACHE_ENV, str(tmp_path))
@@ -200,7 +198,7 @@ def test_a_solver_too_large_to_compile_quickly_runs_uncompiled(tmp_path, monkeyp
     sizes = {}
     for shooting in ("single", "multiple"):
         p = NLPProblem(settings_from_env(env, "improved_footprint", compiled=False, shooting=shooting))
-        w = ca.vertcat(*p._parts)
+        w = p.formulation.w
         sizes[shooting] = p.code_size(p._cost_full(w, p._Pfull), p._g, w)
     assert sizes["multiple"] <= JIT_MAX_INSTRUCTIONS < sizes["single"]
     assert settings_from_env(env, "improved_footprint").shooting == "multiple"

@@ -109,9 +109,11 @@ def test_wheel_metadata(wheel):
     assert meta["Version"] == corridor_nmpc.__version__
     assert meta["License-Expression"] == "MIT"
     assert "Typing :: Typed" in meta.get_all("Classifier")
-    requires = {r.split(";")[0].split("<")[0].split(">")[0].strip(): r for r in meta.get_all("Requires-Dist")}
-    for dep in ("gymnasium", "casadi", "numpy", "stable-baselines3", "torch"):
+    requires = {r.split(";")[0].split("<")[0].split(">")[0].split("=")[0].strip(): r
+                for r in meta.get_all("Requires-Dist")}
+    for dep in ("gymnasium", "numpy", "stable-baselines3", "torch"):
         assert "<" in requires[dep], f"{dep} has no upper bound: {requires[dep]}"
+    assert "==" in requires["casadi"], requires["casadi"]  # pinned: the generated-C patches
     assert "video" in meta.get_all("Provides-Extra")
     assert 'extra == "video"' in requires["moviepy"]
 

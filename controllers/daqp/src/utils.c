@@ -71,24 +71,6 @@ int update_ldp(const int mask, DAQPWorkspace *work){
     return 0;
 }
 
-// corridor-nmpc: the trailing diagonal block of H (see README.md in this directory). nd is
-// the first index from which every column of H is exactly zero above its diagonal, so that
-// H = blockdiag(H[:nd,:nd], diagonal), and so are R and R^{-1}. update_Rinv and update_M skip
-// only products with an operand in that block's zero off-diagonal part (or a zero entry of A);
-// every other entry gets DAQP 0.5.1's operations in its order. A skipped term is x - 0*y, which
-// is x for finite y (up to the sign of a zero x): the results are the original's, bar the signs
-// of zeros, as long as no intermediate value overflows.
-static int trailing_diagonal(const DAQPWorkspace *work){
-    const int n = NX;
-    int i,j,nd = n;
-    for (j=n-1; j>0; j--) {
-        for (i=0; i<j; i++)   // H[i,j] (H dense, row-major; its upper triangle is read)
-            if (work->qp->H[i*n+j] != 0) return nd;
-        nd = j;
-    }
-    return nd;
-}
-
 int update_Rinv(DAQPWorkspace *work){
     int i,j,k,disp,disp2,disp3;
     const int n = NX; 
@@ -135,16 +117,12 @@ int update_Rinv(DAQPWorkspace *work){
     }
 
 
-    const int nd = trailing_diagonal(work);
-
-    // Cholesky (corridor-nmpc: DAQP's loop, without the sums over R's zero entries in the
-    // columns from nd on)
+    // Cholesky
     for (i=0,disp=0,disp3=0; i<n; disp+=n-i,i++,disp3+=i) {
         // Diagonal element
         work->Rinv[disp] = work->qp->H[disp3++]+work->settings->eps_prox;// Add regularization
-        if (i<nd)
-            for (k=0,disp2=i; k<i; k++,disp2+=n-k) 
-                work->Rinv[disp] -= work->Rinv[disp2]*work->Rinv[disp2];
+        for (k=0,disp2=i; k<i; k++,disp2+=n-k) 
+            work->Rinv[disp] -= work->Rinv[disp2]*work->Rinv[disp2];
         if (work->Rinv[disp] <= 0) return EXIT_NONCONVEX; // Not positive definite 
 
         work->Rinv[disp] = sqrt(work->Rinv[disp]);
@@ -152,9 +130,8 @@ int update_Rinv(DAQPWorkspace *work){
         // Off-diagonal elements
         for (j=1; j<n-i; j++) {
             work->Rinv[disp+j]=work->qp->H[disp3++];
-            if (i+j<nd)
-                for (k=0,disp2=i; k<i; k++,disp2+=n-k)
-                    work->Rinv[disp+j] -= work->Rinv[disp2]*work->Rinv[disp2+j];
+            for (k=0,disp2=i; k<i; k++,disp2+=n-k)
+                work->Rinv[disp+j] -= work->Rinv[disp2]*work->Rinv[disp2+j];
             work->Rinv[disp+j] /= work->Rinv[disp];
         }
         // Store 1/r_ii instead of r_ii 
@@ -162,25 +139,17 @@ int update_Rinv(DAQPWorkspace *work){
         work->Rinv[disp] = 1/work->Rinv[disp]; 
     }
 
-    // Compute Rinv (store in R) by Rinv = R\I (corridor-nmpc: DAQP's loop; rows k >= nd, and
-    // the columns from nd on of rows k < nd, are zero off the diagonal and get no updates)
+    // Compute Rinv (store in R) by Rinv = R\I 
     for(k=0,disp=0;k<n;k++){
-        c_float *restrict rk = work->Rinv+disp;  // row k from its diagonal
-        const c_float rkk = rk[0];
-        disp2=disp+1;
-        for(j=1;j<n-k;j++)
-            rk[j]*=-rkk;
-        disp2 += n-k-1;  // row k+1
-        disp += n-k;
-        if (k>=nd) continue;
-        for(i=k+1;i<n;i++){
-            const c_float *restrict ri = work->Rinv+disp2;  // row i from its diagonal
-            c_float *restrict out = rk+(i-k);
-            const c_float rki = (*out) *= ri[0];
-            if (i<nd)
-                for(j=1;j<nd-i;j++)
-                    out[j] -= ri[j]*rki;
-            disp2 += n-i;
+        disp2=disp;
+        work->Rinv[disp]=work->Rinv[disp2++]; // Break out first iteration to get rhs
+        for(j=k+1;j<n;j++)
+            work->Rinv[disp2++]*=-work->Rinv[disp];
+        disp++;
+        for(i=k+1;i<n;i++,disp++){
+            work->Rinv[disp]*=work->Rinv[disp2++];
+            for(j=1;j<n-i;j++)
+                work->Rinv[disp+j]-=work->Rinv[disp2++]*work->Rinv[disp];
         }
     }
     return 1;
@@ -191,30 +160,7 @@ void update_M(DAQPWorkspace *work, const int mask){
     const int n = NX;
     const int mA = N_CONSTR-N_SIMPLE;
     int stop_id =  (UPDATE_Rinv &mask) ? NX : NX-N_SIMPLE;
-    if(work->Rinv != NULL && (mask&UPDATE_Rinv)){  // R^{-1} from the current H
-        // corridor-nmpc: M = A R^{-1} row by row, adding the rows j of R^{-1} from the last
-        // (DAQP's order, the loop below), over the columns where R^{-1} can be nonzero
-        // (trailing_diagonal) and only for the nonzero entries of A
-        const int nd = trailing_diagonal(work);
-        const c_float *a;
-        c_float *m, ar;
-        for(k = 0; k<mA; k++){
-            a = work->qp->A + k*n;
-            m = work->M + k*n;
-            for(j = n-1, disp = ARSUM(n); j>=0; j--){
-                disp -= n-j;  // start of row j of R^{-1} (packed)
-                ar = a[j];
-                if (j<nd && ar != 0) {
-                    const c_float *restrict rj = work->Rinv+disp-j;  // rj[i] = R^{-1}[j,i]
-                    c_float *restrict mk = m;
-                    for(i=j+1; i<nd; i++)
-                        mk[i] += rj[i]*ar;
-                }
-                m[j] = work->Rinv[disp]*ar;
-            }
-        }
-    }
-    else if(work->Rinv != NULL){
+    if(work->Rinv != NULL){
         for(k = 0,disp2=n*mA-1;k<mA;k++,disp2-=n){
             disp=ARSUM(n);
             for(j = 0; j< stop_id ; ++j){
