@@ -45,14 +45,15 @@ def unbatch(actions: np.ndarray, infos: list[PolicyInfo], single: bool
 
 #: Keys of every controller's ``last_info`` (:class:`PolicyInfo`), in this order.
 POLICY_INFO_KEYS = ("status", "success", "solve_time_s", "iterations", "fallback", "fallback_source",
-                    "slack_max", "deadline_missed")
+                    "slack_max", "deadline_missed", "detail", "steps")
 
 
 class PolicyInfo(TypedDict):
     """``last_info`` of every controller after ``predict`` (a list of these for a batch)."""
 
-    #: What happened, in the controller's words (``"ok"``, ``"saturated"``, the solver's return
-    #: status, ``"infeasible_initial_state"``, ``"invalid_observation"``, ...).
+    #: What happened: the controller's word (``"ok"``, ``"saturated"``, ``"invalid_observation"``,
+    #: ...); NMPC: a :class:`controllers.status.Status` (``"solved"``, ``"not_solved"``,
+    #: ``"infeasible_initial_state"``, ...), a ``str``.
     status: str
     #: The controller computed its action as designed (NMPC: the main problem was solved, by the
     #: default solver or its IPOPT retry).
@@ -74,14 +75,23 @@ class PolicyInfo(TypedDict):
     #: limit, a retry or fallback was skipped for lack of time, or the step took longer; always
     #: False for controllers without a budget.
     deadline_missed: bool
+    #: The controller's own words on the step (NMPC: its solvers' statuses in the order they ran,
+    #: e.g. ``"RTI_Not_Converged (...); sqp: Solve_Succeeded"``); the status itself where there is
+    #: nothing to add.
+    detail: str
+    #: The steps that ran (NMPC: ``controllers.status.STEP_NAMES``, e.g. ``("rti", "sqp")``);
+    #: empty for controllers without a chain.
+    steps: tuple[str, ...]
 
 
 def policy_info(status: str, success: bool, solve_time_s: float, iterations: int = 0,
                 fallback_source: str | None = None, slack_max: float | None = None,
-                deadline_missed: bool = False) -> PolicyInfo:
-    """A :class:`PolicyInfo`; ``fallback`` is ``fallback_source is not None``."""
+                deadline_missed: bool = False, detail: str | None = None,
+                steps: tuple[str, ...] = ()) -> PolicyInfo:
+    """A :class:`PolicyInfo`; ``fallback`` is ``fallback_source is not None``; ``detail``
+    defaults to the status. A ``str`` enum status (``controllers.status.Status``) is kept."""
     return {
-        "status": str(status),
+        "status": status if isinstance(status, str) and type(status) is not str else str(status),
         "success": bool(success),
         "solve_time_s": float(solve_time_s),
         "iterations": int(iterations),
@@ -89,6 +99,8 @@ def policy_info(status: str, success: bool, solve_time_s: float, iterations: int
         "fallback_source": fallback_source,
         "slack_max": None if slack_max is None else float(slack_max),
         "deadline_missed": bool(deadline_missed),
+        "detail": str(status) if detail is None else str(detail),
+        "steps": tuple(steps),
     }
 
 

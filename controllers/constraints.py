@@ -227,4 +227,8 @@ def corridor_blocks(variant: Variant, fixed_rows: bool = False) -> list[Constrai
         blocks.append(CentreSoft())
     if variant.body is not None:
         blocks.append(BodyRows(variant))
+    blocks += [make() for make in variant.blocks]
+    for block in blocks:
+        if not isinstance(block, ConstraintBlock):
+            raise ValueError(f"blocks: {block!r} is not a ConstraintBlock")
     return blocks

@@ -315,10 +315,11 @@ class NLPProblem:
         self.rti: Any = None
         self.solver: Any = None
         nlp = {"x": w, "p": self._Pfull, "f": J, "g": g}
-        if s.solver.name == "rti" and rti.supported(s):
+        mode = s.solver.mode
+        if mode.split and rti.supported(s):
             self._rti_split(nlp, J, g, w)
             return
-        if s.solver.compiled and s.solver.name != "ipopt":
+        if s.solver.compiled and mode.compilable:
             cc = s.solver.c_compiler
             size = self.code_size(J, g, w)
             if size > JIT_MAX_INSTRUCTIONS:
@@ -340,7 +341,7 @@ class NLPProblem:
                                    "uncompiled ones", str(exc).splitlines()[0] if str(exc) else exc)
                     self.cache_file = None
         self.solver, fn = self._make_step(nlp, {})
-        self.step = StepCall(fn, self.theta, IPOPT_LOCK if s.solver.name == "ipopt" else None)
+        self.step = StepCall(fn, self.theta, None if mode.thread_safe else IPOPT_LOCK)
 
     def _rti_split(self, nlp: dict[str, Any], J: Any, g: Any, w: Any) -> None:
         """The real-time iteration as preparation and feedback (``controllers.rti``): compiled

@@ -36,12 +36,19 @@ deadline (a deadline that cannot be met is flagged on every step). A solution th
 is still applied (it exists); a solve that is cut short or skipped falls through the chain below
 to the shifted previous plan.
 
+Solver modes (``controllers.modes``): each mode's object owns its options, the verdict on its own
+call and its chain, the steps a warm-started step runs in order until one solves it (``sqp``:
+the solve, SQP iterations when stepped, the IPOPT retry; ``rti``: the feedback, SQP iterations,
+the IPOPT retry; ``ipopt``: the solve); then the variant's fallbacks below.
+
 Real-time iteration (``solver="rti"``): one SQP iteration per step from the shifted previous
-solution; its iterate counts as a solution only when it passes the KKT test with IPOPT's scaling
-(``NLPProblem.kkt_status``: stationarity, and no row, corridor rows included, beyond its bound
-with the slack the iterate itself plans). Otherwise its status is ``RTI_Not_Converged (...)``
-and the step does what SQP does: more SQP iterations from the iterate (up to SQP's limit), then
-the chain below.
+solution, split into a preparation before the measurement and a feedback after it for the
+single-shooting NLPs (``controllers.rti``: ``preparation="auto"`` prepares at the end of
+``predict``, ``"manual"`` when the loop calls :meth:`NMPCPolicy.prepare`); its iterate counts as a
+solution only when it passes the KKT test with IPOPT's scaling (``controllers.kkt``:
+stationarity, and no row, corridor rows included, beyond its bound with the slack the iterate
+itself plans). Otherwise its detail is ``RTI_Not_Converged (...)`` and the step does what SQP
+does: more SQP iterations from the iterate (up to SQP's limit), then the chain below.
 
 Stepped SQP (``termination="kkt"``, the body-row variants' default, ``controllers.solvers``): the
 SQP iterations run one per call of the one-iteration solver, and the step ends at the first
@@ -102,7 +109,7 @@ a = tau + d, so the NLP is unchanged: it plans a within the bounds [-tau_max + d
 model's applied torque), and the policy sends tau = a - d, clipped to the torque limits. With the
 offset zero (the default) every step is the nominal controller's, bit for bit.
 
-Every fallback and every IPOPT retry is logged at DEBUG level (status and source).
+Every fallback and every IPOPT retry is logged at DEBUG level (detail and source).
 ``predicted_inputs()`` / ``last_solution()`` return the plan that was applied (main solve, soft
 fallback or shifted previous plan), None after a feed-forward or zero-torque step.
 """
@@ -121,12 +128,15 @@ from typing import Any
 
 import numpy as np
 
-from controllers._api import PolicyInfo, as_batch, finish, policy_info
+from controllers.base import PolicyInfo, as_batch, policy_info
+from controllers.base import unbatch as finish
 from controllers.estimator import DisturbanceEstimator, EstimatorSettings
+from controllers.modes import IPOPTMode, Result, get_mode
 from controllers.nlp import ROW, GeneratedStep, NLPProblem, StepCall
 from controllers.nmpc_settings import NMPCSettings, settings_from_env
 from controllers.rti import RTIState, RTIStep
 from controllers.solvers import RETRY_SHARE, SolverOptions
+from controllers.status import Status
 from controllers.variants import Fallback, Variant
 from corridor_env.dynamics import ACTION_DIM, STATE_DIM, step
 from corridor_env.observation import decode_global, obs_size
@@ -136,12 +146,6 @@ __all__ = ["NMPCPolicy", "OffsetFreeNMPCPolicy"]
 
 logger = logging.getLogger(__name__)
 
-#: sqpmethod statuses after which the KKT test with IPOPT's scaling decides (NLPProblem.converged)
-_SQP_STALLED = ("Search_Direction_Becomes_Too_Small", "Maximum_Iterations_Exceeded")
-#: statuses of a completed real-time iteration (one QP solved, its full step taken)
-_RTI_OK = ("Maximum_Iterations_Exceeded", "Solve_Succeeded")
-#: IPOPT's statuses when it ran out of its time budget
-_OUT_OF_TIME = ("Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded")
 
 
 def check_input_delay(value: Any) -> int:
@@ -202,21 +206,6 @@ def _shift(prob: NLPProblem, x: tuple[np.ndarray, np.ndarray, np.ndarray]
     return x[0][prob.shift_w], x[1][prob.shift_w], x[2][prob.shift_g]
 
 
-@dataclass
-class _Result:
-    status: str
-    success: bool
-    w: np.ndarray | None
-    lam_w: np.ndarray | None
-    lam_g: np.ndarray | None
-    solve_time_s: float
-    iterations: int
-    slack_max: float | None = None
-    out_of_time: bool = False  # the solver stopped on its time limit, or a solve was skipped
-    interrupted: bool = False  # a stepped SQP stopped by the deadline (its iterate continues)
-    finite: bool = False  # every output of the solver call is finite
-
-
 class NMPCPolicy:
     """NMPC controller with stable-baselines3's ``predict`` API (docs/formulation.md §4).
 
@@ -227,9 +216,11 @@ class NMPCPolicy:
 
     Build it with :meth:`from_env`. It acts from the observation alone (``obs_frame="global"``)
     and keeps one warm-start memory per env index of a batch. ``last_info`` after each
-    ``predict`` (a list for a batch) holds ``status`` (the solver's word, or
-    ``infeasible_initial_state`` / ``infeasible_first_prediction`` for the hard variant),
-    ``success``, ``solve_time_s`` (wall time of the solver calls), ``iterations``, ``slack_max``
+    ``predict`` (a list for a batch) holds ``status`` (a :class:`controllers.status.Status`:
+    ``solved``, ``not_solved``, ``infeasible_initial_state`` / ``infeasible_first_prediction``
+    for the hard variant, ``invalid_observation``), ``detail`` (the solvers' words in the order
+    they ran, quoted in the module doc), ``steps`` (the chain's steps that ran, e.g. ``("rti",
+    "sqp")``), ``success``, ``solve_time_s`` (wall time of the solver calls), ``iterations``, ``slack_max``
     (largest predicted ``max(0, |e_lat,i| - d_safe)`` of the applied plan of a soft problem, m;
     None for ``standard`` and ``hard`` plans and when no plan was applied), ``fallback`` and
     ``fallback_source`` (None, ``ipopt``, ``soft``, ``previous_plan``, ``feedforward``, ``zero``)
@@ -274,10 +265,11 @@ class NMPCPolicy:
         # a stepped SQP (termination "kkt") calls the one-iteration solver up to max_iter times
         # (after a real-time iteration: SQP's own limit)
         self._stepped = settings.solver.stepped
-        self._step_limit = (settings.solver.max_iter if settings.solver.name == "sqp"
-                            else SolverOptions(name="sqp").max_iter)
+        mode = self.mode = settings.solver.mode  # controllers.modes: options, judge, chain
+        self._step_limit = (settings.solver.max_iter if mode.continues_with is None
+                            else get_mode(mode.continues_with).default_max_iter)
         self.problem = NLPProblem(settings.replace(solver=settings.solver.one_iteration())
-                                  if self._stepped and settings.solver.name == "sqp" else settings)
+                                  if self._stepped and mode.continues_with is None else settings)
         self._extra: dict[_Companion, NLPProblem] = {}  # IPOPT twins, SQP after RTI, fallback
         self._torque_bounds: tuple[np.ndarray, np.ndarray] | None = None  # per-call bounds
         self._memory: dict[int, dict[_Role, _Warm]] = {}
@@ -294,10 +286,9 @@ class NMPCPolicy:
         # qrqp takes the multipliers it is warm-started with as its initial working set: IPOPT's
         # interior multipliers of inactive constraints are cleared before they warm-start it
         # (NLPProblem.complementary_multipliers)
-        self._clear_inactive = (settings.solver.name != "ipopt"
-                                and settings.solver.qp_solver(settings.shooting) == "qrqp")
+        self._clear_inactive = mode.local and settings.solver.qp_solver(settings.shooting) == "qrqp"
         # companion problems of the fallback chain, built now so that no step pays for them
-        if settings.solver.name != "ipopt":
+        if mode.local:
             for companion in self._companions():
                 self._extra_problem(companion)
         self.last_info: PolicyInfo | list[PolicyInfo] | dict[str, Any] = {}
@@ -506,8 +497,8 @@ class NMPCPolicy:
             out.append(_Companion(role, "ipopt"))  # cold starts (and retries without a deadline)
             if math.isfinite(self._budget) and Fallback.IPOPT_RETRY in spec.fallbacks:
                 out.append(_Companion(role, "ipopt", time_limited=True))
-            if name == "rti":
-                out.append(_Companion(role, "sqp"))
+            if self.mode.continues_with is not None:  # SQP iterations after the mode's call
+                out.append(_Companion(role, self.mode.continues_with))
             if role is _Role.FALLBACK:
                 out.append(_Companion(role, name))
         return out
@@ -528,7 +519,7 @@ class NMPCPolicy:
                 s = s.replace(variant=spec.fallback_variant, penalty=s.fallback_penalty,
                               fallback_penalty=None)
             main = s.solver
-            if companion.solver == "ipopt":
+            if not get_mode(companion.solver).local:  # IPOPT: cold starts and retries
                 budget = RETRY_SHARE * main.budget_s if companion.time_limited else math.inf
                 s = s.replace(solver=SolverOptions(
                     name="ipopt", compiled=main.compiled, compiler=main.compiler,
@@ -536,7 +527,7 @@ class NMPCPolicy:
             elif companion.solver != main.name:  # sqp after rti: sqp's own iteration limit
                 s = s.replace(solver=main.one_iteration() if self._stepped else
                               dataclasses.replace(main, name=companion.solver, max_iter=None))
-            elif self._stepped and main.name == "sqp":  # the fallback problem, stepped too
+            elif self._stepped and self.mode.continues_with is None:  # the fallback problem, stepped too
                 s = s.replace(solver=main.one_iteration())
             self._extra[companion] = prob = NLPProblem(s)
             if self._torque_bounds is not None:
@@ -620,7 +611,7 @@ class NMPCPolicy:
 
     def _solve_robust(self, prob: NLPProblem, role: _Role, P: np.ndarray, mem: dict[_Role, _Warm],
                       index: int = 0
-                      ) -> tuple[_Result, tuple[np.ndarray, np.ndarray, np.ndarray], str | None]:
+                      ) -> tuple[Result, tuple[np.ndarray, np.ndarray, np.ndarray], str | None]:
         """Solve ``prob`` from its warm start; returns the result, the guess used and the
         fallback source. With ``sqp``/``rti`` (local methods) a cold start (no solved previous
         plan) is solved by IPOPT on the same NLP, without a time limit (a controller computes
@@ -630,49 +621,85 @@ class NMPCPolicy:
         = RETRY_SHARE * deadline_s`` and is skipped when less than that is left."""
         warm = mem.get(role)
         guess = self._guess(prob, P, warm)
-        name = self.settings.solver.name
-        if name == "ipopt":
-            return self._solve(prob, P, guess), guess, None
-        if warm is None or not warm.solved:
+        mode = self.settings.solver.mode
+        if mode.local and (warm is None or not warm.solved):
             res = self._solve(self._extra_problem(_Companion(role, "ipopt")), P, guess)
-            res.status = f"ipopt (cold start): {res.status}"
+            res.detail = f"ipopt (cold start): {res.detail}"
+            res.steps = ["ipopt_cold_start"]
             return res, guess, None
-        res = self._solve(prob, P, guess, self._rti_state(prob, role, index))
+        res: Result | None = None
+        source = None
+        for name in mode.chain:  # each while the step is not solved (controllers.modes)
+            if res is not None and res.success:
+                break
+            if name == "solve":
+                res = self._solve(prob, P, guess, self._rti_state(prob, role, index))
+                if self._stepped:  # one one-iteration call so far (generated code counts none)
+                    res.iterations = 1
+            elif name == "sqp_iterations":
+                assert res is not None
+                res = self._sqp_iterations(prob, role, P, res)
+            elif name == "ipopt_retry":
+                assert res is not None
+                res, source = self._ipopt_retry(prob, role, P, guess, res)
+            else:  # pragma: no cover - a mode's chain names only the steps above
+                raise ValueError(f"unknown step {name!r} in the chain of solver {mode.name!r}")
+        assert res is not None
+        return res, guess, source
+
+    def _sqp_iterations(self, prob: NLPProblem, role: _Role, P: np.ndarray, res: Result) -> Result:
+        """SQP iterations from the iterate of ``res``: one per call until the scaled KKT test
+        passes (``termination="kkt"``, :meth:`_iterate`), or, after a real-time iteration that is
+        not a solution, one SQP solve from its iterate (within SQP's limit)."""
+        then = self.mode.continues_with  # None: the mode's own problem iterates on
         if self._stepped:
-            # further SQP iterations, one per call, until the scaled KKT test passes
-            more = prob if name == "sqp" else self._extra_problem(_Companion(role, "sqp"))
-            first = res.status
+            more = prob if then is None else self._extra_problem(_Companion(role, then))
+            first, steps = res.detail, list(res.steps)
             res = self._iterate(more, P, res)
-            if name == "rti" and res.iterations > 1:  # the real-time iteration's verdict first
-                res.status = f"{first}; sqp: {res.status}"
-        elif not res.success and name == "rti" and res.finite:
+            if then is not None and res.iterations > 1:  # the first call's verdict first
+                res.detail = f"{first}; {then}: {res.detail}"
+                res.steps = [*steps, then]
+            else:
+                res.steps = steps
+            return res
+        if then is not None and not res.success and res.finite:
             # the iterate is not a solution: more (SQP) iterations from it, within the limit
-            more = self._solve(self._extra_problem(_Companion(role, "sqp")), P,
+            more = self._solve(self._extra_problem(_Companion(role, then)), P,
                                (res.w, res.lam_w, res.lam_g))
-            more.status = f"{res.status}; sqp: {more.status}"
+            more.detail = f"{res.detail}; {then}: {more.detail}"
             more.solve_time_s += res.solve_time_s
             more.iterations += res.iterations
-            res = more
-        if res.success:
-            return res, guess, None
+            more.steps = [*res.steps, then]
+            return more
+        return res
+
+    def _ipopt_retry(self, prob: NLPProblem, role: _Role, P: np.ndarray,
+                     guess: tuple[np.ndarray, np.ndarray, np.ndarray], res: Result
+                     ) -> tuple[Result, str | None]:
+        """A failed warm-started step solved again by IPOPT from the same warm start, where the
+        variant's chain has the retry; with a deployment deadline under ``max_wall_time =
+        RETRY_SHARE * deadline_s`` and only while that much is left. Returns the result and the
+        fallback source (``"ipopt"`` when it ran)."""
+        name = self.settings.solver.name
         if Fallback.IPOPT_RETRY not in self.settings.variant.fallbacks:
-            return res, guess, None
+            return res, None
         limited = math.isfinite(self._budget)
         if limited and self._time_left() < RETRY_SHARE * self._budget:
             res.out_of_time = True
-            res.status = f"{res.status}; deadline: no time for the IPOPT retry"
+            res.detail = f"{res.detail}; deadline: no time for the IPOPT retry"
             logger.debug("NMPC %s: %s failed (%s), no time left for the IPOPT retry",
-                         prob.settings.name, name, res.status)
-            return res, guess, None
+                         prob.settings.name, name, res.detail)
+            return res, None
         retry = self._solve(self._extra_problem(_Companion(role, "ipopt", limited)), P, guess)
         logger.debug("NMPC %s: %s failed (%s), IPOPT retry: %s", prob.settings.name,
-                     name, res.status, retry.status)
-        retry.status = f"{res.status}; ipopt: {retry.status}"
+                     name, res.detail, retry.detail)
+        retry.detail = f"{res.detail}; ipopt: {retry.detail}"
         retry.solve_time_s += res.solve_time_s
         retry.iterations += res.iterations
-        return retry, guess, "ipopt"
+        retry.steps = res.steps + ["ipopt_retry"]
+        return retry, "ipopt"
 
-    def _iterate(self, prob: NLPProblem, P: np.ndarray, res: _Result) -> _Result:
+    def _iterate(self, prob: NLPProblem, P: np.ndarray, res: Result) -> Result:
         """A stepped SQP (``termination="kkt"``): one-iteration calls of ``prob`` from the
         iterate of ``res`` until an iterate passes the scaled KKT test, an iterate is not finite,
         a call returns its own primal starting point (a zero step: sqpmethod's "search direction
@@ -686,7 +713,7 @@ class NMPCPolicy:
         while not res.success and res.finite and calls < limit:
             if math.isfinite(self._budget) and self._time_left() <= 0.0:
                 res.out_of_time = res.interrupted = True
-                res.status = f"{res.status}; deadline: no time for SQP iteration {calls + 1}"
+                res.detail = f"{res.detail}; deadline: no time for SQP iteration {calls + 1}"
                 break
             assert res.w is not None and res.lam_w is not None and res.lam_g is not None
             start = (res.w, res.lam_w, res.lam_g)
@@ -694,11 +721,11 @@ class NMPCPolicy:
             total += res.solve_time_s
             calls += 1
             if not res.success and res.finite and np.array_equal(res.w, start[0]):
-                res.status = f"{res.status}; zero step after {calls} iterations"
+                res.detail = f"{res.detail}; zero step after {calls} iterations"
                 break
         else:
             if not res.success and res.finite:
-                res.status = f"{res.status}; iteration limit reached ({calls})"
+                res.detail = f"{res.detail}; iteration limit reached ({calls})"
         res.solve_time_s, res.iterations = total, calls
         return res
 
@@ -747,7 +774,8 @@ class NMPCPolicy:
         if not math.isfinite(float(np.add.reduce(P))):  # NaN or inf anywhere
             self._solutions.pop(index, None)
             logger.debug("NMPC env %d: invalid observation, fallback zero torque", index)
-            return (np.zeros(ACTION_DIM), policy_info("invalid_observation", False, 0.0, 0, "zero"),
+            return (np.zeros(ACTION_DIM), policy_info(Status.INVALID_OBSERVATION, False, 0.0, 0, "zero",
+                                                      detail="invalid_observation", steps=("zero",)),
                     False)
         spec = self.settings.variant
         mem = self._memory.setdefault(index, {})
@@ -757,15 +785,17 @@ class NMPCPolicy:
         guess = None
         warm = mem.get(_Role.MAIN)
         if pre is not None:
-            res = _Result(pre, False, None, None, None, 0.0, 0)
+            res = Result(pre, False, None, None, None, 0.0, 0, steps=["precheck"])
             mem.pop(_Role.MAIN, None)  # the plan is void: restart cold once feasible again
         else:
             res, guess, source = self._solve_robust(prob, _Role.MAIN, P, mem, index)
         if res.success:
             self._store(prob, res, P, mem, _Role.MAIN, index)
-            return (res.w[:ACTION_DIM].copy(), policy_info(res.status, True, res.solve_time_s,
-                                                           res.iterations, source, res.slack_max),
+            return (res.w[:ACTION_DIM].copy(), policy_info(Status.SOLVED, True, res.solve_time_s,
+                                                           res.iterations, source, res.slack_max,
+                                                           detail=res.detail, steps=tuple(res.steps)),
                     res.out_of_time)
+        failed = Status(pre) if pre is not None else Status.NOT_SOLVED
         plan = None if guess is None or warm is None else self._plan(prob, P, warm, guess)
         if plan is not None and res.interrupted and res.finite:
             self._keep_interrupted(prob, res, plan, P, mem, _Role.MAIN)
@@ -778,7 +808,7 @@ class NMPCPolicy:
         if Fallback.FALLBACK_VARIANT in spec.fallbacks:
             if math.isfinite(self._budget) and self._time_left() <= 0.0:
                 late = True
-                res.status = f"{res.status}; deadline: no time for the {spec.fallback_variant} fallback"
+                res.detail = f"{res.detail}; deadline: no time for the {spec.fallback_variant} fallback"
             else:
                 fb = self._extra_problem(_Companion(_Role.FALLBACK, self.settings.solver.name))
                 fres, fguess, _ = self._solve_robust(fb, _Role.FALLBACK, P, mem, index)
@@ -787,11 +817,12 @@ class NMPCPolicy:
                 late = late or fres.out_of_time
                 if fres.success:
                     self._store(fb, fres, P, mem, _Role.FALLBACK, index)
-                    logger.debug("NMPC env %d: %s, fallback %s (%s)", index, res.status,
-                                 Fallback.FALLBACK_VARIANT.value, fres.status)
+                    logger.debug("NMPC env %d: %s, fallback %s (%s)", index, res.detail,
+                                 Fallback.FALLBACK_VARIANT.value, fres.detail)
                     return (fres.w[:ACTION_DIM].copy(),
-                            policy_info(res.status, False, elapsed, iters,
-                                        Fallback.FALLBACK_VARIANT.value, fres.slack_max), late)
+                            policy_info(failed, False, elapsed, iters, Fallback.FALLBACK_VARIANT.value,
+                                        fres.slack_max, detail=res.detail,
+                                        steps=(*res.steps, Fallback.FALLBACK_VARIANT.value)), late)
                 fwarm = mem.get(_Role.FALLBACK)
                 if fwarm is not None:
                     self._keep_shifted(fb, self._plan(fb, P, fwarm, fguess), P, mem, _Role.FALLBACK)
@@ -802,10 +833,11 @@ class NMPCPolicy:
         else:
             tau, source = P[2 * STATE_DIM:STATE_DIM + ROW].copy(), Fallback.FEEDFORWARD.value
             self._solutions.pop(index, None)
-        logger.debug("NMPC env %d: %s, fallback %s", index, res.status, source)
+        logger.debug("NMPC env %d: %s, fallback %s", index, res.detail, source)
         lo, hi = self.problem.torque_bounds()
         tau = np.clip(np.nan_to_num(tau), lo, hi)
-        return tau, policy_info(res.status, False, elapsed, iters, source), late
+        return tau, policy_info(failed, False, elapsed, iters, source, detail=res.detail,
+                                steps=(*res.steps, source)), late
 
     @staticmethod
     def _guess(prob: NLPProblem, P: np.ndarray, warm: _Warm | None
@@ -839,7 +871,7 @@ class NMPCPolicy:
                     x0[o + j::STATE_DIM] -= delta[j]
         return x0
 
-    def _store(self, prob: NLPProblem, res: _Result, P: np.ndarray, mem: dict[_Role, _Warm],
+    def _store(self, prob: NLPProblem, res: Result, P: np.ndarray, mem: dict[_Role, _Warm],
                key: _Role, index: int | None) -> None:
         """Keep a successful solution, shifted one step along the time axis, as next warm start."""
         assert res.w is not None and res.lam_w is not None and res.lam_g is not None
@@ -856,7 +888,7 @@ class NMPCPolicy:
             mem[key] = _Warm.shifted(prob, plan, P, mem[key].solved)
 
     @staticmethod
-    def _keep_interrupted(prob: NLPProblem, res: _Result,
+    def _keep_interrupted(prob: NLPProblem, res: Result,
                           plan: tuple[np.ndarray, np.ndarray, np.ndarray], P: np.ndarray,
                           mem: dict[_Role, _Warm], key: _Role) -> None:
         """A stepped SQP stopped by the deadline: the next step iterates on from its iterate
@@ -865,7 +897,7 @@ class NMPCPolicy:
         mem[key] = _Warm.shifted(prob, (res.w, res.lam_w, res.lam_g), P, plan=plan)
 
     @staticmethod
-    def _keep_iterate(prob: NLPProblem, res: _Result, P: np.ndarray, mem: dict[_Role, _Warm],
+    def _keep_iterate(prob: NLPProblem, res: Result, P: np.ndarray, mem: dict[_Role, _Warm],
                       key: _Role) -> None:
         """After a failed cold start keep the solver's last iterate (shifted) as the next guess,
         so that the next step does not start from scratch again; it is never applied."""
@@ -880,7 +912,7 @@ class NMPCPolicy:
 
     def _solve(self, prob: NLPProblem, P: np.ndarray,
                guess: tuple[np.ndarray, np.ndarray, np.ndarray], state: RTIState | None = None
-               ) -> _Result:
+               ) -> Result:
         """One solver call; never raises. ``state``: a real-time iteration's prepared state
         (its feedback; the preparation first, at these parameters, when it was not prepared
         from this guess)."""
@@ -902,44 +934,19 @@ class NMPCPolicy:
                 stats = prob.step.stats()
         except Exception as exc:  # noqa: BLE001 - never raise mid-episode
             logger.warning("NMPC solver raised %s", exc)
-            return _Result(f"exception: {exc}", False, None, None, None,
-                           time.perf_counter() - t0, 0)
+            return Result(f"exception: {exc}", False, None, None, None, time.perf_counter() - t0, 0,
+                          steps=[prob.settings.solver.name])
         n_w, n_g = prob.n_w, prob.n_g
         status = str(stats.get("return_status", "unknown"))
         finite = math.isfinite(float(np.add.reduce(out)))
         success = bool(stats.get("success", False)) and finite
         w, lam_w, lam_g = out[:n_w], out[n_w:2 * n_w], out[2 * n_w:2 * n_w + n_g]
-        name = prob.settings.solver.name
-        if name == "ipopt":
-            # IPOPT ends up to bound_relax_factor (1e-8 relative) outside the variable bounds and
-            # its interior point about 1e-7 inside active ones; snapped onto them, so that an
-            # SQP warm start from it sees the active bounds as active (NLPProblem.snap_to_bounds)
-            w = prob.snap_to_bounds(w)
-            if self._clear_inactive and finite:
-                lam_w, lam_g = prob.complementary_multipliers(w, P, lam_w, lam_g)
-        elif getattr(prob.step, "checked", False):
-            # generated solver: no status of its own, the verdict is its generated KKT check
-            # (GeneratedStep.stats; the same test as NLPProblem.kkt_status)
-            if not success and name == "rti" and finite:
-                status = f"RTI_Not_Converged ({status})"
-        elif name == "rti":
-            # one iteration by design; its iterate counts as a solution only when it passes the
-            # KKT test (stationarity with IPOPT's scaling, and every row within its bounds: no
-            # corridor row beyond the slack the iterate plans); otherwise the chain continues
-            # (_solve_robust: SQP iterations from it, then the IPOPT retry)
-            success = False
-            if finite and status in _RTI_OK:
-                success, detail = prob.kkt_status(w, P, lam_w, lam_g)
-                if not success:
-                    status = f"RTI_Not_Converged ({status}; {detail})"
-                elif status != "Solve_Succeeded":  # the iteration limit is not the verdict
-                    status = f"Solve_Succeeded (scaled KKT; {status})"
-        elif not success and finite and status in _SQP_STALLED and prob.kkt_status(w, P, lam_w, lam_g)[0]:
-            success = True
-            status = f"Solve_Succeeded (scaled KKT; {status})"
-        return _Result(status, success, w, lam_w, lam_g, elapsed, int(stats.get("iter_count", 0)),
-                       max(0.0, float(out[-1]) - self._d_safe) if prob.soft else None,
-                       out_of_time=status in _OUT_OF_TIME, finite=finite)
+        mode = prob.settings.solver.mode  # its verdict on its own call (controllers.modes)
+        success, status, w, lam_w, lam_g = mode.judge(prob, P, w, lam_w, lam_g, status, success, finite,
+                                                      self._clear_inactive)
+        return Result(status, success, w, lam_w, lam_g, elapsed, int(stats.get("iter_count", 0)),
+                      max(0.0, float(out[-1]) - self._d_safe) if prob.soft else None,
+                      out_of_time=IPOPTMode.out_of_time(status), finite=finite, steps=[mode.name])
 
 
 class OffsetFreeNMPCPolicy(NMPCPolicy):

@@ -38,9 +38,11 @@ import threading
 from dataclasses import dataclass
 from typing import Any
 
+from controllers.modes import MODE_NAMES, QRQP_DUAL_INF_TOL, QRQP_MAX_ITER, SolverMode, get_mode  # noqa: F401
 from corridor_env.params import is_integer, is_real
 
-SOLVERS: tuple[str, ...] = ("sqp", "rti", "ipopt")
+#: The solver names (``controllers.modes.MODES``: what each means).
+SOLVERS: tuple[str, ...] = MODE_NAMES
 #: Transcriptions of the prediction: ``single`` (states eliminated) or ``multiple`` (states as
 #: decision variables, the model as equality rows).
 SHOOTING: tuple[str, ...] = ("single", "multiple")
@@ -56,7 +58,6 @@ DAQP_BUILDS: tuple[str, ...] = ("project", "casadi")
 GENERATE = ("solver", "functions")
 #: When the real-time iteration prepares its next step (:attr:`SolverOptions.preparation`).
 PREPARATIONS = ("auto", "manual")
-_PLUGINS = {"sqp": "sqpmethod", "rti": "sqpmethod", "ipopt": "ipopt"}
 #: Default deployment deadline per step as a fraction of the sample period T_s (the variant
 #: records' default): 0.4 x 50 ms = 20 ms leaves 30 ms of every period for state estimation,
 #: communication and actuation, and is 20x the default solver's p99 (about 1 ms).
@@ -64,24 +65,7 @@ DEADLINE_FRACTION = 0.4
 #: Share of ``deadline_s`` an IPOPT retry may use (its ``max_wall_time``); it starts only while
 #: this much of the deadline is left.
 RETRY_SHARE = 0.75
-#: qrqp's dual-infeasibility tolerance (CasADi's default: 1e-8). qrqp tests |du|, the QP's
-#: stationarity residual, in absolute terms; on the body-row variants' QPs the gradient reaches
-#: the exact penalty's 1e6 (:data:`controllers.variants.BODY_LAMBDA_LIN`), where 1e-8 asks for
-#: 1e-14 relative accuracy on degenerate active sets (body and centre rows of one step, rows fixed
-#: by the measured state): qrqp then alternates "enforced to reduce |du|" and "dropped for
-#: regularity" up to its iteration limit (4.5 % of its QPs on a random start of nominal_circle).
-#: 1e-4 is 1e-10 of that scale and six orders below the stationarity the SQP's own scaled KKT
-#: test accepts there (about 4e2-8e2), which still decides every step (docs/design-notes.md).
-#: qrqp also weighs primal against dual error by dual_inf_tol / constr_viol_tol (1e-8 stays),
-#: so it now favours fixing the primal; its convergence test is |pr| <= 1e-8 and |du| <= 1e-4.
-QRQP_DUAL_INF_TOL = 1e-4
-#: qrqp's iteration limit per QP (CasADi's default: 1000). On the body variant's QPs the converged
-#: solves took at most 16 iterations (about 600 QPs traced, transients and IPOPT restarts
-#: included); the ones that reach the limit cycle between two working sets without progress (a
-#: row whose enforcement makes the KKT matrix singular), so a limit of about twice the longest
-#: converged solve ends them early: at 100, such a QP made a one-iteration SQP step of
-#: hardware_circle take 22-31 ms (docs/design-notes.md).
-QRQP_MAX_ITER = 30
+# qrqp's tolerance and iteration limit: controllers.modes.QRQP_DUAL_INF_TOL, QRQP_MAX_ITER
 #: Held around every IPOPT call of the process: IPOPT's linear solver MUMPS keeps global state and
 #: is not thread-safe, and CasADi releases the GIL during a call. IPOPT only cold-starts and
 #: retries, so policies in several threads rarely wait on it.
@@ -158,14 +142,14 @@ class SolverOptions:
     preparation: str = "auto"
 
     def __post_init__(self) -> None:
-        if self.name not in SOLVERS:
-            raise ValueError(f"solver must be one of {SOLVERS}, got {self.name!r}")
+        mode = get_mode(self.name)
         if self.max_iter is None:
-            object.__setattr__(self, "max_iter", {"ipopt": 500, "sqp": 50, "rti": 1}[self.name])
+            object.__setattr__(self, "max_iter", mode.default_max_iter)
         if not is_integer(self.max_iter) or self.max_iter < 1:
             raise ValueError(f"max_iter must be a positive integer, got {self.max_iter!r}")
-        if self.name == "rti" and self.max_iter != 1:
-            raise ValueError(f"max_iter must be 1 for the real-time iteration, got {self.max_iter!r}")
+        if mode.fixed_max_iter is not None and self.max_iter != mode.fixed_max_iter:
+            raise ValueError(f"max_iter must be {mode.fixed_max_iter} for solver {self.name!r}, "
+                             f"got {self.max_iter!r}")
         if not is_real(self.tol) or not math.isfinite(self.tol) or self.tol <= 0:
             raise ValueError(f"tol must be positive and finite, got {self.tol!r}")
         for flag in ("convexify", "hot_start"):
@@ -193,14 +177,19 @@ class SolverOptions:
                              f"got {self.deadline_s!r}")
 
     @property
+    def mode(self) -> SolverMode:
+        """The solver mode (``controllers.modes``): options, judge and chain of ``name``."""
+        return get_mode(self.name)
+
+    @property
     def plugin(self) -> str:
         """The CasADi ``nlpsol`` plugin name."""
-        return _PLUGINS[self.name]
+        return self.mode.plugin
 
     @property
     def stepped(self) -> bool:
         """True when the policy runs the SQP iterations one per call (``termination="kkt"``)."""
-        return self.name != "ipopt" and self.termination == "kkt"
+        return "sqp_iterations" in self.mode.chain and self.termination == "kkt"
 
     def one_iteration(self) -> SolverOptions:
         """These options for the one-iteration ``sqp`` call that a stepped SQP repeats."""
@@ -223,45 +212,6 @@ class SolverOptions:
         return "daqp" if shooting == "single" else "qrqp"
 
     def casadi_options(self, shooting: str = "single") -> dict[str, Any]:
-        """``nlpsol`` options: expanded SX, no output on stdout, no exception on failure (the
-        JIT options are added by ``controllers.nlp``)."""
-        # calc_lam_p: the multipliers of the parameters are never used (an adjoint sweep per solve)
-        common: dict[str, Any] = {"expand": True, "print_time": False, "error_on_fail": False,
-                                  "calc_lam_p": False}
-        if self.name == "ipopt":
-            ipopt: dict[str, Any] = {
-                "linear_solver": "mumps",
-                "max_iter": self.max_iter,
-                "tol": self.tol,
-                "print_level": 0,
-                "sb": "yes",
-                # The paper warm-starts every controller: primal and dual initial point.
-                "warm_start_init_point": "yes",
-            }
-            if math.isfinite(self.budget_s):
-                # deployment only: wall time, as the policy's deadline
-                ipopt["max_wall_time"] = self.budget_s
-            return {**common, "ipopt": ipopt}
-        qpsol = self.qp_solver(shooting)
-        if qpsol == "qrqp":
-            qp_opts: dict[str, Any] = {"print_iter": False, "print_header": False,
-                                       "print_info": False, "error_on_fail": False,
-                                       "max_iter": QRQP_MAX_ITER,
-                                       "dual_inf_tol": QRQP_DUAL_INF_TOL}
-        else:
-            qp_opts = {"error_on_fail": False}
-        opts = {
-            **common,
-            "qpsol": qpsol,
-            "qpsol_options": qp_opts,
-            "print_header": False,
-            "print_iteration": False,
-            "print_status": False,
-            "max_iter": self.max_iter,
-            "tol_pr": self.tol,
-            "tol_du": self.tol,
-        }
-        if self.name == "rti":
-            # One full Newton-type step from the shifted previous solution: no line search.
-            opts["max_iter_ls"] = 0
-        return opts
+        """``nlpsol`` options (the mode's, ``controllers.modes``): expanded SX, no output on
+        stdout, no exception on failure (the JIT options are added by ``controllers.compiled``)."""
+        return self.mode.casadi_options(self, shooting)

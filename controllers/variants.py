@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
+from typing import Any
 
 from controllers.solvers import DEADLINE_FRACTION, SHOOTING, TERMINATIONS
 from corridor_env.costs import SlackPenalty
@@ -120,6 +121,9 @@ class Variant:
             ``controllers.solvers``; the ``termination`` override replaces it). The body-row
             variants stop on the scaled KKT test: their exact penalty's large multipliers keep
             sqpmethod's unscaled test from ever passing on the steps where a body row is active.
+        blocks: further constraint blocks, as factories of
+            :class:`controllers.constraints.ConstraintBlock` (called once per NLP), after the
+            centre and body rows (CONTRIBUTING.md, "Add a constraint block").
         doc: one line for listings.
     """
 
@@ -134,6 +138,7 @@ class Variant:
     fallbacks: tuple[Fallback, ...] = _DEFAULT_CHAIN
     shooting: str = "single"
     termination: str = "sqpmethod"
+    blocks: tuple[Callable[[], Any], ...] = ()
     doc: str = ""
 
     def __post_init__(self) -> None:
@@ -165,6 +170,8 @@ class Variant:
             raise ValueError(f"shooting must be one of {SHOOTING}, got {self.shooting!r}")
         if self.termination not in TERMINATIONS:
             raise ValueError(f"termination must be one of {TERMINATIONS}, got {self.termination!r}")
+        if not isinstance(self.blocks, tuple) or not all(callable(b) for b in self.blocks):
+            raise ValueError(f"blocks must be a tuple of constraint-block factories, got {self.blocks!r}")
         if (self.fallback_variant is None) == (Fallback.FALLBACK_VARIANT in self.fallbacks):
             raise ValueError("fallback_variant must be given exactly when the chain has "
                              "Fallback.FALLBACK_VARIANT")
@@ -182,7 +189,7 @@ class Variant:
     @property
     def has_corridor(self) -> bool:
         """True when the NLP has corridor rows of any kind."""
-        return self.centre is not CentreRows.NONE or self.body is not None
+        return self.centre is not CentreRows.NONE or self.body is not None or bool(self.blocks)
 
 
 #: The paper's five variants (docs/formulation.md §4), then the extras (§7).

@@ -51,6 +51,7 @@ from tqdm import tqdm
 
 import corridor_env  # noqa: F401  (registers the env)
 from controllers import NMPCPolicy
+from controllers.modes import get_mode
 from controllers.variants import VARIANTS
 from corridor_env.costs import NMPC_VARIANTS
 from corridor_env.env_ids import ENV_ID
@@ -157,12 +158,12 @@ def run_loops(env: gym.Env, pol: NMPCPolicy, episodes: list[dict[str, Any]], run
                 pol.prepare()
                 run.prepare.append(time.perf_counter() - t0)
             info = pol.last_info
-            status = info["status"]
-            if status.startswith("ipopt (cold start)"):
+            chain = info["steps"]  # the chain's steps that ran (controllers.status.STEP_NAMES)
+            if chain and chain[0] == "ipopt_cold_start":
                 run.cold += 1
                 run.cold_ipopt_ok += bool(info["success"])
             else:
-                run.retries += "; ipopt: " in status
+                run.retries += "ipopt_retry" in chain
                 run.warm_wall.append(run.wall[-1])
             run.missed += bool(info["deadline_missed"])
             run.failed += not info["success"]
@@ -179,7 +180,7 @@ def make_policy(env: gym.Env, variant: str, config: str, realtime: bool = False
     variant's deployment deadline, where its record has one."""
     t0 = time.perf_counter()
     kw = dict(CONFIGS[config])
-    if realtime and VARIANTS[variant].deadline_fraction is not None and kw["solver"] != "ipopt":
+    if realtime and VARIANTS[variant].deadline_fraction is not None and get_mode(kw["solver"]).local:
         kw["realtime"] = True
     pol = NMPCPolicy.from_env(env, variant=variant, **kw)
     return pol, time.perf_counter() - t0

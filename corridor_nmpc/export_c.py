@@ -206,6 +206,7 @@ def export(variant: str, out: str | Path, solver: str = "sqp", scenario: str = "
 
 def add_export_command(sub: Any) -> None:
     """Register ``export-c`` on the CLI's subparsers."""
+    from controllers.modes import MODES
     from controllers.variants import VARIANTS
     from corridor_env.scenarios import SCENARIOS
     from corridor_nmpc.argtypes import positive_int
@@ -226,7 +227,9 @@ def add_export_command(sub: Any) -> None:
                    help="NMPC variant (the single-shooting ones; the body-row variants run on multiple "
                         "shooting and are not exported)")
     p.add_argument("--out", required=True, type=Path, help="output directory (created)")
-    p.add_argument("--solver", default="sqp", choices=("sqp", "rti"), help="solver mode")
+    compiled_modes = tuple(name for name, mode in MODES.items() if mode.compilable)
+    p.add_argument("--solver", default="sqp", choices=compiled_modes,
+                   help="solver mode (the compiled ones; rti: with the preparation/feedback split)")
     p.add_argument("--scenario", default="recovery_line", choices=tuple(SCENARIOS),
                    help="scenario of the default parameters and of the recorded episode")
     p.add_argument("--horizon", type=positive_int, default=None, help="prediction horizon N")

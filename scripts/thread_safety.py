@@ -42,7 +42,7 @@ def episode(policy: NMPCPolicy, index: int, samples: int) -> tuple[np.ndarray, i
         action, _ = policy.predict(obs, episode_start=np.array([start]))
         start = False
         actions.append(action.copy())
-        errors += "Solver_Error" in policy.last_info["status"]
+        errors += "Solver_Error" in policy.last_info["detail"]
         obs, _, terminated, truncated, _ = env.step(action)
         if terminated or truncated:
             return np.array(actions), errors

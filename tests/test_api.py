@@ -14,7 +14,8 @@ from controllers import KanayamaPolicy, NMPCPolicy, RLPolicy
 from controllers.base import POLICY_INFO_KEYS, PolicyInfo, policy_info
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
-TYPES = {"status": str, "success": bool, "solve_time_s": float, "iterations": int, "fallback": bool}
+TYPES = {"success": bool, "solve_time_s": float, "iterations": int, "fallback": bool, "detail": str,
+         "steps": tuple}
 
 
 def test_schema_keys_are_the_typed_dict():
@@ -32,6 +33,8 @@ def check(info: dict, slack: str) -> None:
     assert set(info) == set(POLICY_INFO_KEYS), sorted(info)
     for key, typ in TYPES.items():
         assert type(info[key]) is typ, (key, info[key])
+    assert isinstance(info["status"], str) and info["status"]  # NMPC: a str enum (controllers.status)
+    assert all(isinstance(s, str) for s in info["steps"])
     assert info["fallback"] == (info["fallback_source"] is not None)
     assert info["fallback_source"] is None or isinstance(info["fallback_source"], str)
     src = info["fallback_source"]

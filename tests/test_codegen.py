@@ -39,7 +39,7 @@ def closed_loop(policy: NMPCPolicy, scenario: str = "recovery_line", steps: int 
         a, _ = policy.predict(obs, deterministic=True)
         actions.append(a)
         info = policy.last_info
-        statuses.append((info["success"], info["fallback_source"], info["status"].split(" ")[0]))
+        statuses.append((info["success"], info["fallback_source"], info["detail"].split(" ")[0]))
         obs, _, term, trunc, _ = env.step(a)
         if term or trunc:
             break

@@ -32,7 +32,7 @@ EPISODE = textwrap.dedent("""
     log = res.log
     np.savez(sys.argv[1], e_lat=log.e_lat, e_lon=log.e_lon, e_psi=log.e_psi,
              action=log.action, torque=log.torque, state=log.state,
-             status=np.array([i["status"] for i in log.policy_info]),
+             status=np.array([i["detail"] for i in log.policy_info]),
              retries=np.array([i["fallback_source"] == "ipopt" for i in log.policy_info]))
 """)
 

@@ -302,12 +302,12 @@ def test_ipopt_multipliers_are_made_complementary_before_they_warm_start_qrqp():
 
 
 def test_qrqp_settings_for_the_body_variants_degenerate_qps(monkeypatch):
-    """qrqp's dual tolerance (controllers.solvers.QRQP_DUAL_INF_TOL, 1e-4 against CasADi's 1e-8).
+    """qrqp's dual tolerance (controllers.modes.QRQP_DUAL_INF_TOL, 1e-4 against CasADi's 1e-8).
     On the body variant's degenerate QPs (gradient entries of 1e6, the exact penalty) qrqp cannot
     reach |du| <= 1e-8: it alternates enforcing and dropping a row up to its iteration cap, the SQP
     then ends on a zero step and the step needs an IPOPT retry. Two random starts that show it:
     5 retries with 1e-8, 1 with the project's tolerance (both at the project's iteration limit,
-    controllers.solvers.QRQP_MAX_ITER, whose value is checked here)."""
+    controllers.modes.QRQP_MAX_ITER, whose value is checked here)."""
     import gymnasium as gym
 
     from controllers import NMPCPolicy, solvers
@@ -328,7 +328,7 @@ def test_qrqp_settings_for_the_body_variants_degenerate_qps(monkeypatch):
             done = False
             while not done:
                 action, _ = pol.predict(obs)
-                n += "; ipopt: " in pol.last_info["status"]
+                n += "ipopt_retry" in pol.last_info["steps"]
                 assert pol.last_info["success"]
                 obs, _, term, trunc, _ = env.step(action)
                 done = term or trunc
@@ -336,5 +336,7 @@ def test_qrqp_settings_for_the_body_variants_degenerate_qps(monkeypatch):
         return n
 
     assert retries() <= 2
-    monkeypatch.setattr(solvers, "QRQP_DUAL_INF_TOL", 1e-8)  # CasADi's default tolerance
+    from controllers import modes
+
+    monkeypatch.setattr(modes, "QRQP_DUAL_INF_TOL", 1e-8)  # CasADi's default tolerance
     assert retries() >= 4

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 import corridor_env  # noqa: F401
 from controllers import NMPCPolicy, settings_from_env
 from controllers.nlp import NLPProblem, _shift_index
+from controllers.status import Status
 from corridor_env.costs import HARDWARE, SIMULATION, SOFT_VARIANTS, VARIANTS
 
 _CACHE: dict = {}
@@ -171,7 +172,7 @@ def test_warm_start_is_the_solution_shifted_in_time(shooting):
     P[5:] = obs[6:]
     P[7::7] += obs[0]
     res = pol._solve(prob, P, pol._guess(prob, P, pol._memory[0]["main"]))  # the next warm solve
-    assert res.success, res.status
+    assert res.success, res.detail
     mem: dict = {}
     pol._store(prob, res, P, mem, "main", None)
     warm = mem["main"]
@@ -240,6 +241,10 @@ def test_hard_infeasible_exactly_outside_corridor(e_lat):
     assert li["success"] == (not outside)
     assert ("infeasible" in li["status"]) == outside
     assert li["fallback"] == outside
+    # the status is an enum; detail and steps say the rest
+    assert li["status"] is (Status.INFEASIBLE_INITIAL_STATE if outside else Status.SOLVED)
+    assert li["steps"] == (("precheck", "soft") if outside else ("ipopt_cold_start",))
+    assert li["detail"] == ("infeasible_initial_state" if outside else li["detail"])
     assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
     if outside:
         assert li["fallback_source"] == "soft"
@@ -321,7 +326,7 @@ def test_solver_exception_and_nan_give_documented_fallbacks(monkeypatch, caplog)
         action, _ = pol.predict(obs)
     info = pol.last_info
     assert not info["success"] and info["fallback"] and info["fallback_source"] == "previous_plan"
-    assert "exception" in info["status"]
+    assert "exception" in info["detail"] and info["status"] == "not_solved"
     assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
     # the retry and the fallback are logged at debug level, with status and source
     msgs = [r.getMessage() for r in caplog.records if r.levelno == logging.DEBUG]

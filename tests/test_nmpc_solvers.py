@@ -123,7 +123,7 @@ def test_recovery_transient_needs_no_ipopt_retry():
     for scenario in ("recovery_line", "recovery_circle"):
         env = make_env(scenario, n_samples=40)
         res = run_episode(env, NMPCPolicy.from_env(env, variant="improved"))
-        statuses = [i["status"] for i in res.log.policy_info]
+        statuses = [i["detail"] for i in res.log.policy_info]
         assert statuses[0].startswith("ipopt (cold start)"), statuses[0]
         assert all("; ipopt: " not in s for s in statuses[1:]), statuses[:5]
         assert all(i["success"] and not i["fallback"] for i in res.log.policy_info[1:])
@@ -192,7 +192,7 @@ def test_rti_one_iteration_close_to_converged_closed_loop():
     one = [i["iterations"] == 1 for i in infos[1:]]
     assert sum(one) >= 0.8 * len(one)  # most warm steps: one SQP iteration, and a solution
     assert all(i["success"] for i in infos)
-    assert not any(i["status"] == "Maximum_Iterations_Exceeded" for i in infos)
+    assert not any(i["detail"] == "Maximum_Iterations_Exceeded" for i in infos)
     diff = np.max(np.abs(runs["sqp"].log.e_lat - runs["rti"].log.e_lat))
     assert diff < 0.01, diff
 
@@ -220,10 +220,10 @@ def test_rti_status_is_honest_and_rti_stays_with_sqp_from_hard_starts():
         rti, infos = _worst_e_lat(scenario, "rti", options, 151)
         assert abs(rti - sqp) <= 0.02, (scenario, options, rti, sqp)
         for info in infos:
-            assert not (info["success"] and "Maximum_Iterations_Exceeded" == info["status"])
-            if info["status"].startswith("RTI_Not_Converged"):
+            assert not (info["success"] and "Maximum_Iterations_Exceeded" == info["detail"])
+            if info["detail"].startswith("RTI_Not_Converged"):
                 not_converged += 1
-                assert "KKT residual" in info["status"]
+                assert "KKT residual" in info["detail"]
                 # the chain went on: more iterations, the IPOPT retry or a fallback
                 assert info["iterations"] > 1 or info["fallback"]
     assert not_converged > 0
@@ -242,9 +242,9 @@ def test_deadline_out_of_time_applies_the_shifted_previous_plan():
         info = pol.last_info
         assert np.all(np.abs(action) <= 1.0) and info["deadline_missed"] is True
         if k == 0:  # the cold start runs without a time limit: the first plan exists
-            assert info["success"] and "cold start" in info["status"]
+            assert info["success"] and "cold start" in info["detail"]
         elif not info["success"]:
-            assert "deadline: no time for the IPOPT retry" in info["status"]
+            assert "deadline: no time for the IPOPT retry" in info["detail"]
             if info["fallback_source"] == "previous_plan":
                 seen = True
         obs, *_ = env.step(action)

@@ -164,8 +164,8 @@ def test_manual_preparation_gives_the_automatic_closed_loop(cache, monkeypatch, 
     one = [i["success"] and i["iterations"] == 1 and not i["fallback"] for i in i_auto[1:]]
     assert sum(one) >= 0.8 * len(one)
     for i in i_auto[1:]:
-        if i["status"].startswith("RTI_Not_Converged"):
-            assert "; sqp: " in i["status"]  # (a generated SQP reports no iteration count)
+        if i["detail"].startswith("RTI_Not_Converged"):
+            assert "; sqp: " in i["detail"] and i["steps"] == ("rti", "sqp")  # (generated: no count)
             assert compiled or i["iterations"] > 1
 
 

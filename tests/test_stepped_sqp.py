@@ -84,7 +84,7 @@ def test_stepped_sqp_stops_at_the_first_iterate_that_passes_the_scaled_test():
     it_s = [i["iterations"] for i in i_s[1:]]
     it_p = [i["iterations"] for i in i_p[1:]]
     assert min(it_s) >= 1 and max(it_s) <= 3 and min(it_p) >= 4  # the point of the stepped SQP
-    assert all(i["status"].startswith("Solve_Succeeded (scaled KKT") for i in i_s[1:])
+    assert all(i["detail"].startswith("Solve_Succeeded (scaled KKT") for i in i_s[1:])
     limit = env.unwrapped.params.torque_limit
     np.testing.assert_allclose(a_s * limit, a_p * limit, rtol=0, atol=0.5)
     np.testing.assert_allclose(e_s, e_p, rtol=0, atol=1e-3)
@@ -114,11 +114,11 @@ def test_stepped_sqp_stops_at_max_iter_then_retries(monkeypatch):
     action, _ = pol.predict(obs)
     info = pol.last_info
     main = [c for c in calls if c is pol.problem]
-    if "zero step" not in info["status"]:
-        assert len(main) == 4 and "iteration limit reached (4)" in info["status"]
+    if "zero step" not in info["detail"]:
+        assert len(main) == 4 and "iteration limit reached (4)" in info["detail"]
     # the chain goes on: the IPOPT retry solves the step
     assert info["success"] and info["fallback_source"] == "ipopt" and np.all(np.abs(action) <= 1)
-    assert len(calls) == len(main) + 1 and "; ipopt: " in info["status"]
+    assert len(calls) == len(main) + 1 and "; ipopt: " in info["detail"]
 
 
 def test_stepped_sqp_stops_on_a_zero_step(monkeypatch):
@@ -138,7 +138,7 @@ def test_stepped_sqp_stops_on_a_zero_step(monkeypatch):
     _force_not_converged(monkeypatch, pol)
     pol.predict(obs)
     info = pol.last_info
-    assert "zero step after 2 iterations" in info["status"]
+    assert "zero step after 2 iterations" in info["detail"]
     assert [c is pol.problem for c in calls] == [True, True, False]  # two calls, then IPOPT
 
 
@@ -154,7 +154,7 @@ def test_stepped_sqp_stops_iterating_at_the_deployment_deadline(monkeypatch):
     monkeypatch.setattr(pol, "_time_left", lambda: 0.0)
     action, _ = pol.predict(obs)
     info = pol.last_info
-    assert "deadline: no time for SQP iteration 2" in info["status"]
+    assert "deadline: no time for SQP iteration 2" in info["detail"]
     assert info["iterations"] == 1 and info["deadline_missed"] is True and not info["success"]
     assert info["fallback_source"] == "previous_plan" and np.all(np.abs(action) <= 1)
     np.testing.assert_allclose(action * limit, plan[1], rtol=0, atol=limit * 1e-7)  # float32 action
@@ -184,7 +184,7 @@ def test_stepped_sqp_stops_iterating_at_the_deployment_deadline(monkeypatch):
     _force_not_converged(monkeypatch, free)
     monkeypatch.setattr(free, "_time_left", lambda: 0.0)
     free.predict(obs)
-    assert "deadline" not in free.last_info["status"] and free.last_info["deadline_missed"] is False
+    assert "deadline" not in free.last_info["detail"] and free.last_info["deadline_missed"] is False
 
 
 def test_rti_of_a_stepped_variant_continues_with_stepped_sqp_iterations():
@@ -195,8 +195,8 @@ def test_rti_of_a_stepped_variant_continues_with_stepped_sqp_iterations():
     _, infos, _ = _episode(pol, 30)
     assert all(i["success"] for i in infos[1:])
     more = [i for i in infos[1:] if i["iterations"] > 1]  # steps that needed more than the RTI
-    assert more and all(i["fallback_source"] is None and "; ipopt:" not in i["status"]
-                        and i["status"].startswith("RTI_Not_Converged") for i in more)
+    assert more and all(i["fallback_source"] is None and "; ipopt:" not in i["detail"]
+                        and i["detail"].startswith("RTI_Not_Converged") for i in more)
 
 
 def test_a_plain_failure_after_an_interruption_restarts_from_the_plan(monkeypatch):

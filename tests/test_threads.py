@@ -37,7 +37,7 @@ def _episode(policy: NMPCPolicy, index: int) -> tuple[np.ndarray, list[str]]:
         action, _ = policy.predict(obs, episode_start=np.array([start]))
         start = False
         actions.append(action.copy())
-        statuses.append(policy.last_info["status"])
+        statuses.append(policy.last_info["detail"])
         obs, _, terminated, truncated, _ = env.step(action)
         if terminated or truncated:
             return np.array(actions), statuses
