@@ -88,7 +88,7 @@ class SlackPenalty:
         bit). A negative numeric ``S`` raises ValueError; NaN gives NaN. CasADi symbols get the
         plain polynomial.
         """
-        if is_real(S):
+        if type(S) is float or is_real(S):
             s = float(S)
             if s < 0.0:
                 raise ValueError(f"S must be non-negative, got {S!r}")
@@ -197,3 +197,16 @@ def quadratic(err: Sequence[Any], weights: Sequence[float]) -> Any:
 def slack(e_lat: Any, d_safe: float) -> Any:
     """Corridor violation ``S = max(0, |e_lat| - d_safe)`` for floats or arrays."""
     return np.maximum(np.abs(e_lat) - d_safe, 0.0)
+
+
+def stage_cost(dX: Sequence[Any], dtau: Sequence[Any], S: Any, weights: CostWeights,
+               penalty: SlackPenalty) -> Any:
+    """The improved NMPC's stage cost [2.3, 2.13] the env rewards: ``||dX||²_Q + ||dtau||²_R``
+    plus ``penalty(S)`` where the corridor excess ``S = |e_lat| - d_safe`` is positive, saturated
+    at :data:`COST_CAP`. Floats for one robot or arrays of one entry per robot (the same values)."""
+    total = quadratic(dX, weights.Q) + quadratic(dtau, weights.R)
+    if isinstance(S, np.ndarray):
+        return np.minimum(total + np.where(S > 0.0, penalty(np.maximum(S, 0.0)), 0.0), COST_CAP)
+    if S > 0.0:
+        total = total + penalty(S)
+    return COST_CAP if total > COST_CAP else total

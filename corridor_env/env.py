@@ -9,12 +9,13 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 from gymnasium.error import ResetNeeded
 
 from corridor_env import dynamics
-from corridor_env.costs import COST_CAP, ParameterSet, get_parameter_set, quadratic
+from corridor_env.costs import ParameterSet, get_parameter_set, stage_cost
 from corridor_env.footprint import AisleClearance
-from corridor_env.geometry import HEADING_REFERENCES, chord_headings, tracking_errors_scalar
+from corridor_env.geometry import HEADING_REFERENCES, chord_headings, tracking_errors_of
 from corridor_env.observation import (  # noqa: F401  (the layout names, importable from here too)
     GLOBAL_HEADER,
     OBS_FRAMES,
@@ -48,6 +49,36 @@ MAX_INITIAL_HEADING_ERROR = 2.0 * math.pi
 #: Largest reward_scale accepted: with the costs' saturation (corridor_env.costs.COST_CAP = 1e30)
 #: every reward is finite, in float32 too (|r| <= 1e36).
 MAX_REWARD_SCALE = 1e6
+
+
+def corridor_checks(e_lat: Any, clearance: Any, d_safe: float, wall_clearance: float
+                    ) -> tuple[Any, Any, Any, Any]:
+    """``(violation, slack, collision, body_collision)`` of the env's info at lateral error
+    ``e_lat`` and body clearance ``clearance`` (floats, or arrays of one entry per robot): the
+    checks allow ``LENGTH_TOL`` of round-off (the class docstring), ``slack`` is the exact
+    excess ``max(0, |e_lat| - d_safe)``."""
+    over = abs(e_lat) - d_safe
+    slack = (over if over > 0.0 else 0.0) if type(over) is float else np.maximum(over, 0.0)
+    return (over > LENGTH_TOL, slack, abs(e_lat) > wall_clearance + LENGTH_TOL,
+            clearance < -LENGTH_TOL)
+
+
+def start_state(ref: Any, e_lat0: float, e_psi0: float) -> np.ndarray:
+    """The initial state (docs/formulation.md §3): the reference point ``ref`` (x, y, theta, v,
+    omega) shifted by ``e_lat0`` along the left normal of its heading, heading ``theta + e_psi0``,
+    the reference's v and omega."""
+    return np.array([ref[0] - e_lat0 * math.sin(ref[2]), ref[1] + e_lat0 * math.cos(ref[2]),
+                     ref[2] + e_psi0, ref[3], ref[4]])
+
+
+def reference_table(path: ReferencePath, params: RobotParams, n: int, heading_reference: str,
+                    start: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Reference rows ``(n, 7)`` = ``[x, y, theta, v, omega, tau_r, tau_l]_ref`` of samples
+    ``start .. start + n - 1`` and the headings ``(n,)`` of their tracking errors (chord [2.6] or
+    tangent [3.3]); each row is the same whatever ``start`` and ``n`` it was computed with."""
+    states, torques = path.preview(start, n + 1, params)
+    heading = chord_headings(states[:, :2]) if heading_reference == "chord" else states[:-1, 2]
+    return np.concatenate([states[:-1], torques[:-1]], axis=1), heading
 
 
 class CorridorTrackingEnv(gym.Env):
@@ -294,9 +325,7 @@ class CorridorTrackingEnv(gym.Env):
         self.initial_error_range: tuple[float, float] | None = initial_error_range
         self.render_mode = render_mode
 
-        weights = self.parameter_set.weights
-        self._Q = weights.Q
-        self._R = weights.R
+        self._weights = self.parameter_set.weights
         self._penalty = self.parameter_set.penalty("improved")
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -321,13 +350,9 @@ class CorridorTrackingEnv(gym.Env):
         if len(self._ref_states) >= n:
             return
         n = max(n, 2 * len(self._ref_states))
-        states, torques = self.path.preview(0, n + 1, self.params)
-        if self.heading_reference == "chord":
-            heading = chord_headings(states[:, :2])
-        else:
-            heading = states[:-1, 2]
-        self._ref_states, self._ref_torques, self._ref_heading = states[:-1], torques[:-1], heading
-        self._ref_rows = np.concatenate([states[:-1], torques[:-1]], axis=1)
+        self._ref_rows, heading = reference_table(self.path, self.params, n, self.heading_reference)
+        self._ref_states, self._ref_torques = self._ref_rows[:, :5], self._ref_rows[:, 5:]
+        self._ref_heading = heading
         # Plain-float copies for the per-step scalar arithmetic (same values, faster indexing).
         self._ref_list = self._ref_rows.tolist()
         self._ref_heading_list = heading.tolist()
@@ -405,15 +430,7 @@ class CorridorTrackingEnv(gym.Env):
             e_psi0 = float(self.np_random.uniform(-psi, psi))
         e_lat0 = checked.get("initial_lateral_error", e_lat0)
         e_psi0 = checked.get("initial_heading_error", e_psi0)
-        ref = self._ref_states[0]
-        normal_heading = ref[2]
-        self._X = np.array([
-            ref[0] - e_lat0 * math.sin(normal_heading),
-            ref[1] + e_lat0 * math.cos(normal_heading),
-            ref[2] + e_psi0,
-            ref[3],
-            ref[4],
-        ])
+        self._X = start_state(self._ref_states[0], e_lat0, e_psi0)
         self._k = 0
         self._torque = np.zeros(2)
         self.plant_values = self.plant.reset(self.np_random)
@@ -449,15 +466,11 @@ class CorridorTrackingEnv(gym.Env):
         self._torque = tau
         ref = self._ref_list[self._k]
         x, y, th, v, w = X_next.tolist()
-        errors = tracking_errors_scalar(x, y, th, ref[0], ref[1], self._ref_heading_list[self._k])
+        errors = tracking_errors_of(x, y, th, ref[0], ref[1], self._ref_heading_list[self._k])
         dX = (x - ref[0], y - ref[1], th - ref[2], v - ref[3], w - ref[4])
         dtau = (t0 - tau_ref[5], t1 - tau_ref[6])
-        S = abs(errors[0]) - self._d_safe
-        stage = (quadratic(dX, self._Q) + quadratic(dtau, self._R)
-                 + (self._penalty(S) if S > 0.0 else 0.0))
-        if stage > COST_CAP:          # each term is capped; so is their sum: never inf
-            stage = COST_CAP
-        info = self._info(errors, stage_cost=stage)
+        stage = stage_cost(dX, dtau, abs(errors[0]) - self._d_safe, self._weights, self._penalty)
+        info = self._info(errors, stage_cost=stage, pose=(x, y, th))
         terminated = bool(self.terminate_on_collision and info["collision"])
         truncated = self._k >= self.n_samples - 1
         if self.render_mode == "human":
@@ -474,30 +487,33 @@ class CorridorTrackingEnv(gym.Env):
     def _errors(self) -> tuple[float, float, float]:
         ref = self._ref_list[self._k]
         x, y, th = self._X.tolist()[:3]
-        return tracking_errors_scalar(x, y, th, ref[0], ref[1], self._ref_heading_list[self._k])
+        return tracking_errors_of(x, y, th, ref[0], ref[1], self._ref_heading_list[self._k])
 
-    def _info(self, errors: tuple[float, float, float], stage_cost: float) -> dict[str, Any]:
+    def _info(self, errors: tuple[float, float, float], stage_cost: float,
+              pose: tuple[float, float, float] | None = None) -> dict[str, Any]:
         e_lat, e_lon, e_psi = errors
-        over = abs(e_lat) - self._d_safe
         t = self._k * self.params.dt
-        clearance = self._aisle.clearance(self._X, t, self._ref_list[self._k][3], e_lon, e_lat)
+        x, y, th = self._X.tolist()[:3] if pose is None else pose
+        clearance = self._aisle.clearance_of(x, y, th, t, self._ref_list[self._k][3], e_lon, e_lat)
+        violation, slack, collision, body_collision = corridor_checks(
+            e_lat, clearance, self._d_safe, self._wall_clearance)
         return {
             "k": self._k,
             "t": t,
             "e_lat": e_lat,
             "e_lon": e_lon,
             "e_psi": e_psi,
-            "violation": over > LENGTH_TOL,
-            "cost": 1.0 if over > LENGTH_TOL else 0.0,
-            "slack": over if over > 0.0 else 0.0,
-            "collision": abs(e_lat) > self._wall_clearance + LENGTH_TOL,
+            "violation": violation,
+            "cost": 1.0 if violation else 0.0,
+            "slack": slack,
+            "collision": collision,
             "state": self._X.copy(),
             "reference": self._ref_states[self._k].copy(),
             "torque": self._torque.copy(),
             "stage_cost": float(stage_cost),
             "applied_torque": (self.plant.applied_torque if self.plant.active else self._torque).copy(),
             "wall_clearance": clearance,
-            "body_collision": clearance < -LENGTH_TOL,
+            "body_collision": body_collision,
         }
 
     def _obs(self, info: dict[str, Any]) -> np.ndarray:
@@ -508,7 +524,7 @@ class CorridorTrackingEnv(gym.Env):
         if self.plant.observes:  # noise, sensing delay: the observation sees the measured state
             x, y, th, v, w = self.plant.measure(self._X).tolist()
             ref = self._ref_list[self._k]
-            errors = tracking_errors_scalar(x, y, th, ref[0], ref[1], self._ref_heading_list[self._k])
+            errors = tracking_errors_of(x, y, th, ref[0], ref[1], self._ref_heading_list[self._k])
         k = self._k
         return self._encoder.encode((x, y, th, v, w), errors, self._obs_rows[k:k + self.horizon + 1])
 
@@ -559,10 +575,25 @@ class ResetArgumentCheck(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.utils.RecordConstructorArgs.__init__(self)
         gym.Wrapper.__init__(self, env)
 
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The env's spec as ``gym.make`` registered it: the entry point (:func:`make_checked_env`)
+        builds this wrapper and the two inside it, so ``gym.make(env.spec)`` builds the same stack."""
+        return self.env.unwrapped.spec
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[Any, dict[str, Any]]:
         self.env.unwrapped.check_reset_arguments(seed, options)
         return self.env.reset(seed=seed, options=options)
+
+
+def make_checked_env(**kwargs: Any) -> gym.Env:
+    """Entry point of ``CorridorTracking-v0``: :class:`CorridorTrackingEnv` inside gymnasium's
+    ``PassiveEnvChecker`` and ``OrderEnforcing``, :class:`ResetArgumentCheck` outermost (what
+    ``gym.make`` with the env checker and an additional wrapper would build; the registration has
+    no additional wrappers because gymnasium's ``vector_entry_point`` mode refuses them)."""
+    env = gym.wrappers.PassiveEnvChecker(CorridorTrackingEnv(**kwargs))
+    return ResetArgumentCheck(gym.wrappers.OrderEnforcing(env))
 
 
 def _action_pair(action: Any) -> tuple[float, float]:

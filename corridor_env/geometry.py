@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from corridor_env.backends import SCALAR, Backend
+
 HEADING_REFERENCES = ("chord", "tangent")
 
 
@@ -65,24 +67,35 @@ def tracking_errors(state: np.ndarray, ref_xy: np.ndarray, heading: np.ndarray
     return e_lat, e_lon, e_psi
 
 
-def tracking_errors_scalar(x: float, y: float, theta: float, x_ref: float, y_ref: float,
-                           heading: float) -> tuple[float, float, float]:
-    """Fast scalar version of :func:`tracking_errors` (same formulas, plain floats)."""
+def tracking_errors_of(x: Any, y: Any, theta: Any, x_ref: Any, y_ref: Any, heading: Any,
+           be: Backend = SCALAR) -> tuple[Any, Any, Any]:
+    """(e_lat, e_lon, e_psi) [2.6-2.7] on a backend (:mod:`corridor_env.backends`): floats for one
+    robot, arrays for many; the one definition both envs evaluate. e_psi is wrapped with
+    :func:`wrap_angle_of`."""
     dx = x - x_ref
     dy = y - y_ref
-    c = math.cos(heading)
-    s = math.sin(heading)
-    return -dx * s + dy * c, dx * c + dy * s, wrap_angle_scalar(theta - heading)
+    c = be.cos(heading)
+    s = be.sin(heading)
+    return -dx * s + dy * c, dx * c + dy * s, wrap_angle_of(theta - heading, be)
+
+
+def wrap_angle_of(angle: Any, be: Backend = SCALAR) -> Any:
+    """Wrap an angle into (-pi, pi] on a backend, with ``fmod`` (the envs' wrap; :func:`wrap_angle`
+    is numpy's ``mod`` form of the same map)."""
+    wrapped = math.pi - be.fmod(math.pi - angle, 2.0 * math.pi)
+    wrapped = be.where(wrapped > math.pi, wrapped - 2.0 * math.pi, wrapped)
+    return be.where(wrapped <= -math.pi, wrapped + 2.0 * math.pi, wrapped)
+
+
+def tracking_errors_scalar(x: float, y: float, theta: float, x_ref: float, y_ref: float,
+                           heading: float) -> tuple[float, float, float]:
+    """:func:`tracking_errors_of` of one robot (plain floats)."""
+    return tracking_errors_of(x, y, theta, x_ref, y_ref, heading)
 
 
 def wrap_angle_scalar(angle: float) -> float:
-    """Fast scalar :func:`wrap_angle` into (-pi, pi]."""
-    wrapped = math.pi - math.fmod(math.pi - angle, 2.0 * math.pi)
-    if wrapped > math.pi:
-        wrapped -= 2.0 * math.pi
-    elif wrapped <= -math.pi:
-        wrapped += 2.0 * math.pi
-    return wrapped
+    """:func:`wrap_angle_of` of one float into (-pi, pi]."""
+    return wrap_angle_of(angle)
 
 
 def offset_curve(states: np.ndarray, heading: np.ndarray, offset: float) -> np.ndarray:

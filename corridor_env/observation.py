@@ -26,7 +26,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from corridor_env.geometry import wrap_angle_scalar
+from corridor_env.backends import ARRAY
+from corridor_env.geometry import wrap_angle_of, wrap_angle_scalar
 
 #: Entries of the observation header, before the preview rows (``obs_frame="global"``).
 GLOBAL_HEADER = ("theta", "v", "omega", "e_lat", "e_lon", "e_psi")
@@ -133,17 +134,49 @@ class ObservationEncoder:
             self._head[:] = (wrap_angle_scalar(th), v, w, e_lat, e_lon, e_psi)
         else:
             c, s = math.cos(th), math.sin(th)
-            np.multiply(dx, c, out=t0)
-            np.multiply(dx, -s, out=t1)
-            np.multiply(dy, s, out=dx)
-            dx += t0                                  # c dx + s dy
-            dy *= c
-            dy += t1                                  # -s dx + c dy
-            np.subtract(np.pi, dth, out=dth)          # wrap into (-pi, pi]
-            np.mod(dth, 2.0 * np.pi, out=dth)
-            np.subtract(np.pi, dth, out=dth)
+            to_robot_frame(dx, dy, dth, t0, t1, c, s)
             self._head[:] = (c, s, v, w, e_lat, e_lon, e_psi)
         return self._full.astype(np.float32)
+
+    def encode_batch(self, state: Sequence[np.ndarray], errors: Sequence[np.ndarray], rows: np.ndarray
+                     ) -> np.ndarray:
+        """:meth:`encode` of many robots at once (the same arithmetic): ``state`` five arrays (n,),
+        ``errors`` three, ``rows`` ``(n, horizon + 1, 7)`` prepared rows (overwritten); returns
+        ``(n, size)`` float32."""
+        x, y, th, v, w = state
+        out = np.empty((len(x), self.size))
+        head, body = out[:, :self.header_size], out[:, self.header_size:].reshape(rows.shape)
+        np.subtract(rows[:, :, 0], x[:, None], out=rows[:, :, 0])
+        np.subtract(rows[:, :, 1], y[:, None], out=rows[:, :, 1])
+        np.subtract(rows[:, :, 2], th[:, None], out=rows[:, :, 2])
+        if self.obs_frame == "global":
+            head[:, 0] = wrap_angle_of(th, ARRAY)
+            head[:, 1], head[:, 2] = v, w
+            head[:, 3], head[:, 4], head[:, 5] = errors
+        else:
+            c, s = np.cos(th), np.sin(th)
+            dx, dy, dth = rows[:, :, 0], rows[:, :, 1], rows[:, :, 2]
+            t0, t1 = np.empty(dx.shape), np.empty(dx.shape)
+            to_robot_frame(dx, dy, dth, t0, t1, c[:, None], s[:, None])
+            head[:, 0], head[:, 1], head[:, 2], head[:, 3] = c, s, v, w
+            head[:, 4], head[:, 5], head[:, 6] = errors
+        body[:] = rows
+        return out.astype(np.float32)
+
+
+def to_robot_frame(dx: np.ndarray, dy: np.ndarray, dth: np.ndarray, t0: np.ndarray, t1: np.ndarray,
+                   c: Any, s: Any) -> None:
+    """In place: rotate the preview offsets ``(dx, dy)`` into the body frame of heading
+    ``(cos, sin) = (c, s)`` and wrap ``dth`` into (-pi, pi] (``t0``, ``t1``: scratch of dx's shape)."""
+    np.multiply(dx, c, out=t0)
+    np.multiply(dx, -s, out=t1)
+    np.multiply(dy, s, out=dx)
+    dx += t0                                  # c dx + s dy
+    dy *= c
+    dy += t1                                  # -s dx + c dy
+    np.subtract(np.pi, dth, out=dth)          # wrap into (-pi, pi]
+    np.mod(dth, 2.0 * np.pi, out=dth)
+    np.subtract(np.pi, dth, out=dth)
 
 
 def encode_observation(obs_frame: str, state: Sequence[float], errors: Sequence[float],

@@ -240,6 +240,13 @@ def path_parameter_names(path: ReferencePath) -> tuple[str, ...]:
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(8)
 
 
+def _sum8(a: np.ndarray) -> np.ndarray:
+    """Row sums of ``a`` (n, 8) in numpy's pairwise order, ((a0 + a1) + (a2 + a3)) + ((a4 + a5) +
+    (a6 + a7)), written out: the same values as ``a.sum(axis=1)`` without its per-row overhead."""
+    c = a.T
+    return ((c[0] + c[1]) + (c[2] + c[3])) + ((c[4] + c[5]) + (c[6] + c[7]))
+
+
 @dataclass(frozen=True)
 class CurvaturePath(ReferencePath):
     """A curving aisle: piecewise-linear curvature in arc length, travelled at constant speed.
@@ -276,20 +283,25 @@ class CurvaturePath(ReferencePath):
             raise ValueError(f"segments curvatures must be at most {MAX_CURVATURE:g} 1/m with speed * "
                              f"|kappa| <= {MAX_YAW_RATE:g} rad/s, got |kappa| = {kappa:g} 1/m")
         object.__setattr__(self, "segments", tuple(tuple(r) for r in seg.tolist()))
-        # Knot table: s, theta, kappa, dkappa/ds, x, y at the start of each sub-interval.
-        s_k, th_k, ka_k, dk_k = [], [], [], []
+        # Knot table: s, theta, kappa, dkappa/ds, x, y at the start of each sub-interval (n per
+        # segment, at ds = length i / n); the segments' start values accumulate in order.
+        lengths = seg[:, 0]
+        counts = np.maximum(1, np.ceil(lengths / 0.05)).astype(np.int64)
+        dks = (seg[:, 2] - seg[:, 1]) / lengths
+        s0, th0 = np.empty(len(seg)), np.empty(len(seg))
         s, th = 0.0, float(self.heading0)
-        for length, k0, k1 in seg.tolist():
-            n = max(1, math.ceil(length / 0.05))
-            dk = (k1 - k0) / length
-            for i in range(n):
-                ds = length * i / n
-                s_k.append(s + ds)
-                th_k.append(th + k0 * ds + 0.5 * dk * ds * ds)
-                ka_k.append(k0 + dk * ds)
-                dk_k.append(dk)
+        for i, (length, k0, dk) in enumerate(zip(lengths.tolist(), seg[:, 1].tolist(), dks.tolist(),
+                                                 strict=True)):
+            s0[i], th0[i] = s, th
             s += length
             th += k0 * length + 0.5 * dk * length * length
+        rep = np.repeat(np.arange(len(seg)), counts)
+        step = np.arange(len(rep)) - np.repeat(np.cumsum(counts) - counts, counts)
+        ds = lengths[rep] * step / counts[rep]
+        k0s, dk_k = seg[rep, 1], dks[rep]
+        s_k = s0[rep] + ds
+        th_k = th0[rep] + k0s * ds + 0.5 * dk_k * ds * ds
+        ka_k = k0s + dk_k * ds
         knots = np.array([s_k, th_k, ka_k, dk_k]).T
         ends = np.append(knots[1:, 0], s)
         dx, dy = self._integrate(knots, ends - knots[:, 0])
@@ -305,7 +317,12 @@ class CurvaturePath(ReferencePath):
         u = 0.5 * delta[:, None] * (1.0 + _GL_NODES[None, :])
         th = knots[:, 1:2] + knots[:, 2:3] * u + 0.5 * knots[:, 3:4] * u * u
         w = 0.5 * delta[:, None] * _GL_WEIGHTS[None, :]
-        return (w * np.cos(th)).sum(axis=1), (w * np.sin(th)).sum(axis=1)
+        return _sum8(w * np.cos(th)), _sum8(w * np.sin(th))
+
+    @property
+    def max_curvature(self) -> float:
+        """Largest |curvature| of the path, 1/m (zero on the straight continuations)."""
+        return float(np.abs(np.asarray(self.segments)[:, 1:]).max())
 
     @property
     def length(self) -> float:
@@ -320,17 +337,23 @@ class CurvaturePath(ReferencePath):
         out = np.zeros((t.size, 7))
         out[:, 3] = self.speed
         inside = (s >= 0.0) & (s <= s_end)
-        if np.any(inside):
-            si = s[inside]
-            k = np.clip(np.searchsorted(knots[:, 0], si, side="right") - 1, 0, len(knots) - 1)
+        every = bool(inside.all())
+        if every or np.any(inside):
+            si = s if every else s[inside]
+            k = np.minimum(np.maximum(np.searchsorted(knots[:, 0], si, side="right") - 1, 0), len(knots) - 1)
             kn = knots[k]
             d = si - kn[:, 0]
             dx, dy = self._integrate(kn, d)
-            out[inside, 0] = xy[k, 0] + dx
-            out[inside, 1] = xy[k, 1] + dy
-            out[inside, 2] = kn[:, 1] + kn[:, 2] * d + 0.5 * kn[:, 3] * d * d
-            out[inside, 4] = self.speed * (kn[:, 2] + kn[:, 3] * d)
-            out[inside, 6] = self.speed ** 2 * kn[:, 3]
+            rows = out if every else np.zeros((len(si), 7))
+            rows[:, 0] = xy[k, 0] + dx
+            rows[:, 1] = xy[k, 1] + dy
+            rows[:, 2] = kn[:, 1] + kn[:, 2] * d + 0.5 * kn[:, 3] * d * d
+            rows[:, 4] = self.speed * (kn[:, 2] + kn[:, 3] * d)
+            rows[:, 6] = self.speed ** 2 * kn[:, 3]
+            if every:
+                return out
+            out[inside, 0], out[inside, 1], out[inside, 2] = rows[:, 0], rows[:, 1], rows[:, 2]
+            out[inside, 4], out[inside, 6] = rows[:, 4], rows[:, 6]
         before = s < 0.0
         if np.any(before):
             out[before, 0] = self.x0 + s[before] * math.cos(self.heading0)

@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from corridor_env import dynamics
+from corridor_env.backends import SCALAR, Backend
 from corridor_env.params import (
     ROBOT_PARAM_RANGES,
     RobotParams,
@@ -285,6 +286,85 @@ def check_effects(effects: PlantEffects, params: RobotParams) -> None:
                          f"(raise substeps for more)")
 
 
+# ------------------------------------------------------------------------------------ formulas
+# Written once for one robot (floats and 2-vectors) and for many (arrays of one row per robot) on a
+# backend of corridor_env.backends; Plant below and the batched env (corridor_env.batch_plant) call them.
+def resistance(v: Any, omega: Any, c_rr: Any, b: Any, mass: Any, params: RobotParams,
+               be: Backend) -> tuple[Any, Any]:
+    """Resisting wheel torques (right, left) at speed ``v`` and yaw rate ``omega``: rolling
+    resistance ``c_rr`` on the wheel load ``mass g / 2`` through the smooth sign ``tanh(v_w / V_EPS)``
+    and viscous friction ``b`` (module docstring)."""
+    normal = 0.5 * mass * GRAVITY
+    out = []
+    for vw in (v + params.half_track * omega, v - params.half_track * omega):
+        out.append(-params.wheel_radius * (c_rr * normal * be.tanh(vw / V_EPS) + b * vw))
+    return out[0], out[1]
+
+
+def lag_constants(actuator_lag: float, h: float) -> tuple[float, float]:
+    """``(exp(-h / T_a), T_a / h)`` of a first-order lag over a sub-step ``h``; ``(0, 0)`` without lag."""
+    if actuator_lag > 0:
+        return math.exp(-h / actuator_lag), actuator_lag / h
+    return 0.0, 0.0
+
+
+def lag_substep(tau: Any, state: Any, lagged: Any, decay: Any, ratio: Any, be: Backend) -> tuple[Any, Any]:
+    """One sub-step of the actuator lag: the exact average of the lagged torque over the sub-step
+    (what the model sees) and the lag state at its end; the command itself where ``lagged`` is
+    false. ``decay``, ``ratio`` from :func:`lag_constants`."""
+    average = tau + (state - tau) * ratio * (1.0 - decay)
+    return be.where(lagged, average, tau), be.where(lagged, tau + (state - tau) * decay, state)
+
+
+def quantise(tau: Any, q: Any, be: Backend) -> Any:
+    """The drive's torque set-point ``q round(tau / q)``; ``tau`` itself where ``q`` is 0."""
+    on = q > 0
+    return be.where(on, q * np.round(tau / be.where(on, q, 1.0)), tau)
+
+
+def derivatives(X: Sequence[Any], u: tuple[Any, Any], c_rr: Any, b: Any, params: Any,
+                be: Backend) -> list[Any]:
+    """The continuous model with resistance at state ``X`` under wheel torques ``u`` (``params``:
+    the loaded robot, any object with its fields)."""
+    fr, fl = resistance(X[3], X[4], c_rr, b, params.mass, params, be)
+    return dynamics.derivatives(X, (u[0] + fr, u[1] + fl), params, be.cos, be.sin)
+
+
+def integrate(X: Sequence[Any], u: tuple[Any, Any], h: float, rk4: bool, c_rr: Any, b: Any,
+              params: Any, be: Backend) -> list[Any]:
+    """One sub-step ``h`` of the plant: Euler [1.19] with the sub-step (``params.dt`` must be ``h``)
+    or classic RK4, torque held."""
+    if not rk4:
+        fr, fl = resistance(X[3], X[4], c_rr, b, params.mass, params, be)
+        return dynamics.euler_step(X, (u[0] + fr, u[1] + fl), params, be.cos, be.sin)
+    k1 = derivatives(X, u, c_rr, b, params, be)
+    k2 = derivatives([x + 0.5 * h * d for x, d in zip(X, k1, strict=True)], u, c_rr, b, params, be)
+    k3 = derivatives([x + 0.5 * h * d for x, d in zip(X, k2, strict=True)], u, c_rr, b, params, be)
+    k4 = derivatives([x + h * d for x, d in zip(X, k3, strict=True)], u, c_rr, b, params, be)
+    return [x + h / 6.0 * (a + 2.0 * b_ + 2.0 * c + d)
+            for x, a, b_, c, d in zip(X, k1, k2, k3, k4, strict=True)]
+
+
+def drive(X: Sequence[Any], tau: Any, dist: Any, lag: Any, n: int, h: float, rk4: bool, lagged: Any,
+          decay: Any, ratio: Any, c_rr: Any, b: Any, params: Any, be: Backend) -> tuple[list[Any], Any, Any]:
+    """``n`` sub-steps under the realised command ``tau`` (..., 2) and the disturbance ``dist``:
+    the state after them, the lag state and the mean torque the wheels got before friction."""
+    applied = 0.0
+    for _ in range(n):
+        motor, lag = lag_substep(tau, lag, lagged, decay, ratio, be)
+        applied = applied + motor / n
+        u = (motor[..., 0] + dist[..., 0], motor[..., 1] + dist[..., 1])
+        X = integrate(X, u, h, rk4, c_rr, b, params, be)
+    return list(X), lag, applied + dist
+
+
+def measurement_std(values: Mapping[str, Any]) -> Any:
+    """Standard deviations of the measured x, y, theta, v, omega (floats or per-robot arrays)."""
+    return np.stack(np.broadcast_arrays(values["noise_position"], values["noise_position"],
+                                        values["noise_heading"], values["noise_velocity"],
+                                        values["noise_yaw_rate"]), axis=-1)
+
+
 class Plant:
     """The true plant of one env: per-episode effect values, actuator lag and delay state."""
 
@@ -310,6 +390,9 @@ class Plant:
         p = self.nominal_params
         self.params = p.replace(mass=p.mass + v["payload_mass"], inertia=p.inertia + v["payload_inertia"])
         self._sub_params = self.params.with_substep(v["substeps"])
+        self._h = self.params.dt / v["substeps"]
+        self._lag = lag_constants(v["actuator_lag"], self._h)
+        self._std = measurement_std(v)
         self.active = not nominal_dynamics(v)
         self.noisy = has_noise(v)
         self.observes = alters_observation(v)
@@ -320,23 +403,6 @@ class Plant:
         return dict(v)
 
     # ------------------------------------------------------------------ dynamics
-    def _resistance(self, X: list[float]) -> tuple[float, float]:
-        """Resisting wheel torques (right, left) at state X (rolling resistance + viscous friction)."""
-        v = self.values
-        p = self.params
-        c_rr, b = v["rolling_resistance"], v["viscous_friction"]
-        if c_rr == 0 and b == 0:
-            return 0.0, 0.0
-        normal = 0.5 * p.mass * GRAVITY
-        out = []
-        for vw in (X[3] + p.half_track * X[4], X[3] - p.half_track * X[4]):
-            out.append(-p.wheel_radius * (c_rr * normal * math.tanh(vw / V_EPS) + b * vw))
-        return out[0], out[1]
-
-    def _f(self, X: list[float], tau: tuple[float, float]) -> list[float]:
-        fr, fl = self._resistance(X)
-        return dynamics.derivatives(X, (tau[0] + fr, tau[1] + fl), self.params, math.cos, math.sin)
-
     def step(self, X: np.ndarray, tau_cmd: np.ndarray) -> np.ndarray:
         """Advance the true state one sample under the commanded torque ``tau_cmd`` (N·m)."""
         v = self.values
@@ -344,49 +410,23 @@ class Plant:
         if self._buffer:
             self._buffer.append(tau.copy())
             tau = self._buffer.pop(0)
-        q = v["torque_quantisation"]
-        if q > 0:
-            tau = q * np.round(tau / q)
+        tau = quantise(tau, v["torque_quantisation"], SCALAR)
         dist = np.array([v["torque_bias_r"], v["torque_bias_l"]])
         if v["torque_noise_std"] > 0:
             dist = dist + self._rng_normal(v["torque_noise_std"], 2)
-        n = v["substeps"]
-        h = self.params.dt / n
-        T_a = v["actuator_lag"]
-        Xl = [float(x) for x in X]
-        applied = np.zeros(2)
-        for _ in range(n):
-            if T_a > 0:
-                a = math.exp(-h / T_a)
-                avg = tau + (self._lag_state - tau) * (T_a / h) * (1.0 - a)
-                self._lag_state = tau + (self._lag_state - tau) * a
-                motor = avg
-            else:
-                motor = tau
-            applied += motor / n
-            u = (float(motor[0] + dist[0]), float(motor[1] + dist[1]))
-            Xl = self._integrate(Xl, u, h)
-        self.applied_torque = applied + dist
+        decay, ratio = self._lag
+        Xl, self._lag_state, self.applied_torque = drive(
+            [float(x) for x in X], tau, dist, self._lag_state, v["substeps"], self._h,
+            v["integrator"] == "rk4", v["actuator_lag"] > 0, decay, ratio, v["rolling_resistance"],
+            v["viscous_friction"], self._sub_params, SCALAR)
         return np.array(Xl, dtype=np.float64)
-
-    def _integrate(self, X: list[float], u: tuple[float, float], h: float) -> list[float]:
-        if self.values["integrator"] == "euler":
-            fr, fl = self._resistance(X)
-            return dynamics.euler_step(X, (u[0] + fr, u[1] + fl), self._sub_params, math.cos, math.sin)
-        k1 = self._f(X, u)
-        k2 = self._f([x + 0.5 * h * d for x, d in zip(X, k1, strict=True)], u)
-        k3 = self._f([x + 0.5 * h * d for x, d in zip(X, k2, strict=True)], u)
-        k4 = self._f([x + h * d for x, d in zip(X, k3, strict=True)], u)
-        return [x + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
-                for x, a, b, c, d in zip(X, k1, k2, k3, k4, strict=True)]
 
     # ------------------------------------------------------------------ sensing
     def measure(self, X: np.ndarray) -> np.ndarray:
         """The observed state of the true state X: the pose of ``sensing_delay`` samples ago, then
         white Gaussian noise (X itself when neither is set). Call it once per sample (the env does,
         at reset and after every step): it advances the sensing-delay buffer."""
-        v = self.values
-        n = v["sensing_delay"]
+        n = self.values["sensing_delay"]
         if n > 0:
             if self._poses is None:
                 self._poses = [X[:3].copy() for _ in range(n)]
@@ -394,9 +434,7 @@ class Plant:
             X = np.concatenate([self._poses.pop(0), X[3:]])
         if not self.noisy:
             return X
-        std = np.array([v["noise_position"], v["noise_position"], v["noise_heading"],
-                        v["noise_velocity"], v["noise_yaw_rate"]])
-        return X + std * self._rng_normal(1.0, 5)
+        return X + self._std * self._rng_normal(1.0, 5)
 
     def _rng_normal(self, std: float, n: int) -> np.ndarray:
         if self._rng is None:
