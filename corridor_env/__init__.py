@@ -4,10 +4,11 @@
 ``CorridorTrackingRandom-v0`` (the RL training distribution,
 :mod:`corridor_env.training_distribution`); the ids are defined in ``corridor_env.env_ids``.
 ``gym.make("corridor_env:CorridorTracking-v0")`` reaches them without a prior import, and rl-zoo3
-with ``--gym-packages corridor_env``.
+with ``--gym-packages corridor_env``. Both have a vector entry point (:mod:`corridor_env.vector_env`):
+``gym.make_vec(ID, num_envs=N, vectorization_mode="vector_entry_point")`` steps N robots at once.
 """
 
-from gymnasium.envs.registration import WrapperSpec, register, registry
+from gymnasium.envs.registration import register, registry
 
 from corridor_env._version import __version__  # one version for the three packages
 from corridor_env.costs import (
@@ -27,12 +28,15 @@ from corridor_env.paths import CirclePath, LinePath, ReferencePath, WaypointPath
 from corridor_env.scenarios import MULTI_IC_PAIRS, MULTI_IC_STUDIES, SCENARIOS, Scenario, get_scenario
 
 if ENV_ID not in registry:
-    # ResetArgumentCheck (outermost) rejects bad reset arguments before gymnasium's env checker sees
-    # them: see its docstring for the checker's failure it prevents.
-    register(id=ENV_ID, entry_point="corridor_env.env:CorridorTrackingEnv", additional_wrappers=(
-        WrapperSpec("ResetArgumentCheck", "corridor_env.env:ResetArgumentCheck", {}),))
+    # The entry point builds the env inside gymnasium's env checker and order enforcing with
+    # ResetArgumentCheck outermost (it rejects bad reset arguments before the checker sees them, see
+    # its docstring), so that the spec needs no additional wrappers, which gymnasium's
+    # vector_entry_point mode refuses.
+    register(id=ENV_ID, entry_point="corridor_env.env:make_checked_env", disable_env_checker=True,
+             order_enforce=False, vector_entry_point="corridor_env.vector_env:TrackingVectorEnv")
 if RANDOM_ENV_ID not in registry:
-    register(id=RANDOM_ENV_ID, entry_point="corridor_env.training_distribution:RandomTrackingEnv")
+    register(id=RANDOM_ENV_ID, entry_point="corridor_env.training_distribution:RandomTrackingEnv",
+             vector_entry_point="corridor_env.vector_env:RandomTrackingVectorEnv")
 
 __all__ = [
     "__version__",

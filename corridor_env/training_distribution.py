@@ -221,7 +221,7 @@ class RandomTrackingEnv(gym.Env):
         self._log_cost = reward == "log_cost"
         self._episode = 0
         # builds (and so validates) one inner env with the given keywords
-        self.inner: CorridorTrackingEnv = self._build(self._draw_config(np.random.default_rng(0)))
+        self.inner: CorridorTrackingEnv = self._build(self.draw_config(np.random.default_rng(0)))
         self.observation_space = self.inner.observation_space
         self.action_space = self.inner.action_space
         self.last_config: dict[str, Any] = {}
@@ -247,8 +247,8 @@ class RandomTrackingEnv(gym.Env):
             raise ValueError("index must be a non-negative integer and needs validation_episodes > 0, "
                              f"got {index!r}")
         _check_not_drawn(env_overrides)
-        rng = self._validation_rng(int(index))
-        env = self._build(self._draw_config(rng), **env_overrides)
+        rng = self.validation_rng(int(index))
+        env = self._build(self.draw_config(rng), **env_overrides)
         return env, int(rng.integers(2**31 - 1))
 
     def eval_env_kwargs(self) -> dict[str, Any]:
@@ -272,7 +272,9 @@ class RandomTrackingEnv(gym.Env):
         return {"scenario": "s_curve", "segments": tuple(segments), "speed": speed,
                 "heading0": float(rng.uniform(-math.pi, math.pi))}
 
-    def _draw_config(self, rng: np.random.Generator) -> dict[str, Any]:
+    def draw_config(self, rng: np.random.Generator) -> dict[str, Any]:
+        """One episode's draw from ``rng``: the scenario and path keywords, and ``plant_effects``
+        (the ranges) when the plant is randomised; always in the same order of draws."""
         config = self._draw_path(rng)
         if self.p_plant > 0.0 and rng.uniform() < self.p_plant:
             # the draw itself happens in the inner env's reset (its seed comes from this rng)
@@ -296,7 +298,7 @@ class RandomTrackingEnv(gym.Env):
         return CorridorTrackingEnv(**config, initial_error_range=self.initial_error_range,
                                    **{**self.env_kwargs, **env_overrides})
 
-    def _validation_rng(self, index: int) -> np.random.Generator:
+    def validation_rng(self, index: int) -> np.random.Generator:
         """The generator of validation draw ``index`` (modulo ``validation_episodes``)."""
         return np.random.default_rng([self.validation_seed, index % self.validation_episodes])
 
@@ -313,13 +315,13 @@ class RandomTrackingEnv(gym.Env):
                              f"validation_episodes > 0, got {index!r}")
         if self.validation_episodes > 0:
             i = (self._episode if index is None else int(index)) % self.validation_episodes
-            rng = self._validation_rng(i)
+            rng = self.validation_rng(i)
             info_extra = {"validation_index": i}
         else:
             rng = self.np_random
             info_extra = {}
         self._episode += 1
-        self.last_config = self._draw_config(rng)
+        self.last_config = self.draw_config(rng)
         self.inner = self._build(self.last_config)
         obs, info = self.inner.reset(seed=int(rng.integers(2**31 - 1)), options=options or None)
         info["path_config"] = {k: v for k, v in self.last_config.items() if k != "plant_effects"}

@@ -6,6 +6,10 @@ keyed by ``CorridorTrackingRandom-v0``). This module adds only what the zoo lack
 * :func:`register_algos`: ``ppo_lagrangian`` (:class:`corridor_nmpc.ppo_lagrangian.PPOLagrangian`)
   in the zoo's ``ALGOS``; :func:`main` (``python -m corridor_nmpc.training ...``, the arguments of
   ``python -m rl_zoo3.train``) registers it, then runs the zoo's ``train``;
+* ``--vec-env batched`` (:data:`BATCHED_VEC_ENV`): the zoo's training env becomes the batched env
+  (:mod:`corridor_env.vector_env`, through :mod:`corridor_env.sb3_vec_env`), ``n_envs`` robots
+  stepped at once; the hyperparameter files' ``ContactCost`` wrapper becomes its ``contact_cost``
+  keyword for the algorithms that read it (:func:`batched_wrapper_keywords`);
 * :class:`ValidationCallback` (named in the hyperparameter files' ``callback:``): every
   ``eval_freq`` steps the deterministic policy runs the fixed validation draws of the training
   distribution (``validation_episodes`` random paths from a separate seed, never a test scenario)
@@ -153,12 +157,15 @@ def episode_contact_cost(log: Any, params: Any) -> float:
 
 
 def _run_dir(venv: Any) -> Path | None:
-    """The zoo's run directory: where the training env's ``Monitor`` writes (DummyVecEnv only)."""
+    """The zoo's run directory: where the training env's ``Monitor`` (DummyVecEnv) or
+    ``VecMonitor`` (the batched env) writes."""
     from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper, VecMonitor
 
     node = venv
     while isinstance(node, VecEnvWrapper):
+        if isinstance(node, VecMonitor) and getattr(node, "results_writer", None) is not None:
+            return Path(node.results_writer.file_handler.name).parent
         node = node.venv
     if not isinstance(node, DummyVecEnv):
         return None
@@ -506,6 +513,59 @@ def campaign(out: str | Path, jobs: int = 2, seeds: dict[str, tuple[int, ...]] |
         return list(pool.map(lambda p: run(*p), campaign_order(seeds)))
 
 
+# ---------------------------------------------------------------------------------------- batched env
+#: ``--vec-env`` value of the project's entry point that trains on the batched env
+#: (:mod:`corridor_env.vector_env` through :class:`corridor_env.sb3_vec_env.BatchedVecEnv`).
+BATCHED_VEC_ENV = "batched"
+#: Training wrappers of the hyperparameter files and the batched env's keyword that replaces each.
+BATCHED_WRAPPERS = {"corridor_env.wrappers.ContactCost": "contact_cost"}
+#: Algorithms that read ``info["contact_cost"]`` (the others train without computing it).
+CONTACT_COST_ALGOS = ("ppo_lagrangian",)
+
+
+def batched_wrapper_keywords(env_wrapper: Any, algo: str) -> dict[str, Any]:
+    """The batched env's keywords for a zoo ``env_wrapper`` entry (a name, a list of names or
+    one-key dicts of names and arguments): ``ContactCost`` becomes ``contact_cost=True`` for an
+    algorithm that reads it (:data:`CONTACT_COST_ALGOS`); any other wrapper is a ValueError naming
+    ``env_wrapper`` (the batched env takes no wrappers)."""
+    names = env_wrapper if isinstance(env_wrapper, list) else ([] if env_wrapper is None else [env_wrapper])
+    keywords: dict[str, Any] = {}
+    for entry in names:
+        name = next(iter(entry)) if isinstance(entry, dict) else entry
+        if name not in BATCHED_WRAPPERS:
+            raise ValueError(f"env_wrapper: {name!r} has no batched equivalent (--vec-env {BATCHED_VEC_ENV} "
+                             f"takes {sorted(BATCHED_WRAPPERS)})")
+        if BATCHED_WRAPPERS[name] == "contact_cost" and algo in CONTACT_COST_ALGOS:
+            keywords["contact_cost"] = True
+    return keywords
+
+
+def batched_experiment_manager() -> type:
+    """rl-zoo3's ``ExperimentManager`` whose training env is the batched env (the evaluation env
+    of ``--eval-freq`` stays the zoo's)."""
+    from rl_zoo3.exp_manager import ExperimentManager
+
+    from corridor_env.sb3_vec_env import make_batched_vec_env
+
+    class BatchedExperimentManager(ExperimentManager):
+        def _preprocess_hyperparams(self, hyperparams: dict[str, Any]) -> Any:
+            self._batched_keywords = batched_wrapper_keywords(hyperparams.get("env_wrapper"), self.algo)
+            return super()._preprocess_hyperparams(hyperparams)
+
+        def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> Any:
+            if eval_env:
+                return super().create_envs(n_envs, eval_env=eval_env, no_log=no_log)
+            env = make_batched_vec_env(self.env_name.gym_id, n_envs, seed=self.seed,
+                                       env_kwargs=self.env_kwargs,
+                                       monitor_dir=None if no_log else self.save_path,
+                                       **getattr(self, "_batched_keywords", {}))
+            if self.vec_env_wrapper is not None:
+                env = self.vec_env_wrapper(env)
+            return self._maybe_normalize(env, eval_env)
+
+    return BatchedExperimentManager
+
+
 # ---------------------------------------------------------------------------------------- entry point
 def main(argv: list[str] | None = None) -> int:
     """``python -m rl_zoo3.train`` with ``ppo_lagrangian`` registered; ``plot RUN_DIR [TITLE]``
@@ -535,14 +595,20 @@ def main(argv: list[str] | None = None) -> int:
     if not {"--conf-file", "-conf", "--conf"} & set(args):
         algo = args[args.index("--algo") + 1] if "--algo" in args[:-1] else "ppo"
         args += ["--conf-file", str(hyperparams_dir() / f"{algo}.yml")]
-    from rl_zoo3.train import train
+    batched = "--vec-env" in args[:-1] and args[args.index("--vec-env") + 1] == BATCHED_VEC_ENV
+    if batched:
+        args[args.index("--vec-env") + 1] = "dummy"      # what the zoo's parser knows; replaced below
+    import rl_zoo3.train as zoo_train
 
-    old = sys.argv
+    old, manager = sys.argv, zoo_train.ExperimentManager
     sys.argv = ["rl_zoo3.train", *args]
+    if batched:
+        zoo_train.ExperimentManager = batched_experiment_manager()
     try:
-        train()
+        zoo_train.train()
     finally:
         sys.argv = old
+        zoo_train.ExperimentManager = manager
     return 0
 
 
