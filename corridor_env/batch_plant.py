@@ -124,6 +124,7 @@ class BatchPlant:
         self._commands = z((n, max_input_delay + 1, 2))
         self._poses = z((n, max_sensing_delay + 1, 3))
         self.streams = NormalStreams(n)
+        self._group_cache: list[tuple[bool, int, Any]] | None = None
 
     # ------------------------------------------------------------------ episodes
     def set_robot(self, i: int, values: Mapping[str, Any], rng: np.random.Generator | None,
@@ -142,7 +143,10 @@ class BatchPlant:
         self.decay[i, 0], self.ratio[i, 0] = lag_constants(v["actuator_lag"], p.dt / v["substeps"])
         self.input_delay[i], self.sensing_delay[i] = v["input_delay"], v["sensing_delay"]
         self.std[i] = measurement_std(v)
-        self.rk4[i], self.substeps[i] = v["integrator"] == "rk4", v["substeps"]
+        rk4 = v["integrator"] == "rk4"
+        if (rk4, v["substeps"]) != (bool(self.rk4[i]), int(self.substeps[i])):
+            self._group_cache = None
+        self.rk4[i], self.substeps[i] = rk4, v["substeps"]
         self.active[i], self.noisy[i], self.observes[i] = (not nominal_dynamics(v), has_noise(v),
                                                            alters_observation(v))
         self.lag_state[i] = 0.0
@@ -175,10 +179,7 @@ class BatchPlant:
         dist = self.bias + self.noise_std[:, None] * noise[:, :2]
         lagged = (self.lag_time > 0)[:, None]
         out = [np.empty(n) for _ in range(5)]
-        for rk4, substeps in sorted(set(zip(self.rk4.tolist(), self.substeps.tolist(), strict=True))):
-            sel = (self.rk4 == rk4) & (self.substeps == substeps)
-            every = bool(sel.all())
-            g = slice(None) if every else np.flatnonzero(sel)
+        for rk4, substeps, g in self._groups():
             h = self.params.dt / substeps
             loaded = LoadedParams(self.params.mass + self.payload_mass[g],
                                   self.params.inertia + self.payload_inertia[g],
@@ -189,6 +190,18 @@ class BatchPlant:
             for o, x in zip(out, Xg, strict=True):
                 o[g] = x
         return out
+
+    def _groups(self) -> list[tuple[bool, int, Any]]:
+        """The robots by integrator and sub-steps: ``(rk4, substeps, rows)``, rows a slice when
+        it is every robot (cached until a robot's episode changes them)."""
+        if self._group_cache is None:
+            pairs = sorted(set(zip(self.rk4.tolist(), self.substeps.tolist(), strict=True)))
+            groups = []
+            for rk4, substeps in pairs:
+                sel = (self.rk4 == rk4) & (self.substeps == substeps)
+                groups.append((rk4, substeps, slice(None) if sel.all() else np.flatnonzero(sel)))
+            self._group_cache = groups
+        return self._group_cache
 
     # ------------------------------------------------------------------ sensing
     def measure(self, X: list[np.ndarray], k: np.ndarray, noise: np.ndarray,

@@ -360,16 +360,13 @@ def _certify(xp: np.ndarray, yp: np.ndarray, j: np.ndarray, lo: np.ndarray, hi: 
     ``f``; ``(xp, yp)`` the points in the candidates' tangent frames (``yp >= 0``), ``K`` the
     curvature bound, ``tables`` the rows' :func:`certificate_tables`."""
     bound = 1.0 - K * yp
-    ok = bound > 0.0
     along, sag, tan = tables[:, 0, 2:3], tables[:, 1, 2:3], tables[:, 2, 2:3]    # two samples on
-    limit = f * (1.0 + _REL_MARGIN) + _ABS_MARGIN
-    across = np.maximum(yp - sag, 0.0) ** 2
-    for side, outside in ((xp, (j + 2 <= hi) & (quarter >= 2)), (-xp, (j - 2 >= lo) & (quarter >= 2))):
-        lower = np.maximum(along - side, 0.0) ** 2 + across
-        # past the foot: u >= atan2(K x, 1 - K |y|), i.e. K x <= (1 - K |y|) tan(u)
-        past_foot = (K * side <= bound * tan) & (along >= side)
-        ok &= ~outside | (past_foot & (lower > limit))
-    return ok.all(axis=1)
+    side = np.stack([xp, -xp])                  # ahead of the candidate, and behind it mirrored
+    outside = np.stack([j + 2 <= hi, j - 2 >= lo]) & (quarter >= 2)
+    lower = np.maximum(along - side, 0.0) ** 2 + np.maximum(yp - sag, 0.0) ** 2
+    # past the foot: u >= atan2(K x, 1 - K |y|), i.e. K x <= (1 - K |y|) tan(u)
+    clear = (K * side <= bound * tan) & (along >= side) & (lower > f * (1.0 + _REL_MARGIN) + _ABS_MARGIN)
+    return ((bound > 0.0) & (clear | ~outside).all(axis=0)).all(axis=1)
 
 
 def _far_vertices_clear(Z: np.ndarray, pz: np.ndarray, j: np.ndarray, lo: np.ndarray, hi: np.ndarray,
@@ -378,10 +375,12 @@ def _far_vertices_clear(Z: np.ndarray, pz: np.ndarray, j: np.ndarray, lo: np.nda
     nearer to any point than that point's candidate (True where there is none). Bound: a vertex
     at distance D from the centre of the points' bounding circle (radius rho) is at least
     D - rho from each point."""
+    out = np.ones(len(j), dtype=bool)
+    if (quarter[:, 0] >= hi[:, 0] - lo[:, 0]).all():
+        return out                              # every window within a quarter turn of any vertex
     far_hi = (j + quarter).min(axis=1)          # beyond, some point's quarter turn ends
     far_lo = (j - quarter).max(axis=1)
     has_far = ok & ((far_hi < hi[:, 0]) | (far_lo > lo[:, 0]))
-    out = np.ones(len(j), dtype=bool)
     if not has_far.any():
         return out
     rs = np.flatnonzero(has_far)

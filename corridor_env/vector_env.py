@@ -40,7 +40,7 @@ from corridor_env.env import (
 from corridor_env.footprint import body_reach, clearance_kind, outline_local
 from corridor_env.geometry import tracking_errors_of
 from corridor_env.params import check_bool, check_integer
-from corridor_env.paths import ReferencePath, path_parameter_names
+from corridor_env.paths import CirclePath, LinePath, ReferencePath, path_parameter_names
 from corridor_env.plant import PlantEffects
 from corridor_env.scenarios import get_scenario
 from corridor_env.tube import TubeGrid, TubeStack, circle_clearance, straight_clearance, tube_clearance
@@ -525,7 +525,9 @@ class TrackingVectorEnv(VectorEnv):
             if ep.path is not None:
                 self._paths[i] = ep.path
                 self._ref_len[i] = 0
-                self._extend_reference(i, min(self._L, FIRST_ROWS + self.horizon + 1))
+                # closed-form paths at once; others (their rows cost more) as the episode goes on
+                closed = isinstance(ep.path, (LinePath, CirclePath))
+                self._extend_reference(i, self._L if closed else min(self._L, FIRST_ROWS + self.horizon + 1))
                 self._set_path(i, ep.path)
             X0 = start_state(self._rows[i, 0], ep.e_lat0, ep.e_psi0)
             self._X[:, i] = X0

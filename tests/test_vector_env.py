@@ -265,7 +265,7 @@ def test_adapter_equals_dummy_vec_env():
 
     kw = {"n_samples": 40, "p_plant": 1.0}
     ours = make_batched_vec_env(RANDOM_ID, 4, seed=2, env_kwargs=kw, contact_cost=True)
-    dummy = make_vec_env(RANDOM_ID, n_envs=4, seed=2, env_kwargs=kw, vec_env_cls=DummyVecEnv,
+    dummy = make_vec_env(lambda: gym.make(RANDOM_ID, **kw), n_envs=4, seed=2, vec_env_cls=DummyVecEnv,
                          wrapper_class=ContactCost)
     np.testing.assert_allclose(ours.reset(), dummy.reset(), rtol=0, atol=TOL)
     rng = np.random.default_rng(0)
