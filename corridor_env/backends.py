@@ -3,10 +3,10 @@
 The env's formulas (tracking errors, angle wrap, wall clearance, plant effects) are each written
 once as a function of a :class:`Backend`, the way :mod:`corridor_env.dynamics` is written once for
 floats and CasADi. :data:`SCALAR` evaluates them on Python floats (the single env's fast path),
-:data:`ARRAY` on numpy arrays, one entry per robot (the batched env). Both backends give the same
-bits wherever their functions do: ``math.cos`` and ``np.cos`` (likewise sin, sqrt, fmod) are
-correctly rounded or share libm; ``tanh``, whose numpy version may be a SIMD one with other
-rounding than libm's, is numpy's in both.
+:data:`ARRAY` on numpy arrays, one entry per robot (the batched env). Both give the same bits
+wherever their elementary functions do: the basic operations always; ``cos``, ``sin``, ``sqrt`` and
+``fmod`` where numpy calls the C library's (it does on the machines this project is tested on);
+``tanh``, which numpy may evaluate with SIMD code of another rounding, is numpy's in both.
 """
 
 from __future__ import annotations

@@ -194,6 +194,13 @@ class CorridorTrackingEnv(gym.Env):
     ``self.np_random`` at reset (domain randomisation); ``env.unwrapped.plant_values`` holds the
     episode's draws. With every effect off the env is bit-identical to the nominal one.
 
+    ## Vectorized
+
+    ``gym.make_vec("CorridorTracking-v0", num_envs=N, vectorization_mode="vector_entry_point",
+    **kwargs)`` steps N robots of this env at once in numpy
+    (:class:`corridor_env.vector_env.TrackingVectorEnv`, the same formulas and draws: equal to
+    gymnasium's ``SyncVectorEnv`` of this env; ``autoreset_mode="next_step"`` or ``"same_step"``).
+
     ## Arguments
 
     ``gym.make("CorridorTracking-v0", scenario="recovery_line", **kwargs)``

@@ -62,6 +62,11 @@ so model selection during training never sees a test scenario.
 
 Evaluation uses ``CorridorTracking-v0`` with the env's own reward and the metrics of
 ``corridor_env.metrics`` (see :meth:`RandomTrackingEnv.eval_env_kwargs`).
+
+Batched: ``gym.make_vec("CorridorTrackingRandom-v0", num_envs=N, vectorization_mode=
+"vector_entry_point")`` (:class:`corridor_env.vector_env.RandomTrackingVectorEnv`) draws every
+robot's episodes from its own generators as this env does (:meth:`RandomTrackingEnv.draw_config`),
+with the reward, the early termination and, with ``contact_cost=True``, the training cost built in.
 """
 
 from __future__ import annotations
