@@ -458,7 +458,7 @@ Train an RL baseline with rl-zoo3 (python -m rl_zoo3.train) and the project's ad
   --gym-packages corridor_env             registers the env ids in the zoo
 
 Example: corridor-nmpc train --algo ppo -n 200000 --seed 0 --log-folder logs
-The batched env (n_envs robots stepped at once, docs/rl.md section 7):
+The batched env (n_envs robots stepped at once, docs/rl.md section 8):
   corridor-nmpc train --algo ppo --vec-env batched --hyperparams n_envs:64 n_steps:32
 Export a run into a model directory: python -m corridor_nmpc.training export RUN_DIR models/ppo
 
