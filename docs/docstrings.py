@@ -145,8 +145,24 @@ def process_docstring(app: Any, what: str, name: str, obj: Any, options: Any, li
         lines[:] = [f"As ``{source}.{name.rpartition('.')[2]}`` (inherited; see its documentation)."]
         return
     lines[:] = plain_to_rst(lines)
+    if what in _PROSE_ONLY:
+        _kept[(what, name)] = list(lines)
+
+
+#: Napoleon reads an attribute's first line as ``type: description``; the project's ``#:``
+#: comments are prose (``Largest |initial heading error|, rad: one full turn``), so for these
+#: the lines before napoleon are put back after it.
+_PROSE_ONLY = ("data", "attribute", "property")
+_kept: dict[tuple[str, str], list[str]] = {}
+
+
+def restore_prose(app: Any, what: str, name: str, obj: Any, options: Any, lines: list[str]) -> None:
+    kept = _kept.pop((what, name), None)
+    if kept is not None:
+        lines[:] = kept
 
 
 def setup(app: Any) -> dict[str, Any]:
     app.connect("autodoc-process-docstring", process_docstring, priority=400)  # before napoleon (500)
+    app.connect("autodoc-process-docstring", restore_prose, priority=600)  # after it
     return {"parallel_read_safe": True}

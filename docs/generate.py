@@ -346,9 +346,9 @@ def variants_page(written: list[Path]) -> None:
         chain = " → ".join(_enum(f) for f in v.fallbacks)
         if v.fallback_variant:
             chain = chain.replace("soft", f"soft ({v.fallback_variant})")
-        rows.append((code(v.name), "paper" if v.paper else "extra", code(_enum(v.centre)), cell(body),
-                     code(penalty) if penalty else "—", cell(deadline), code(v.shooting), code(v.termination),
-                     cell(chain), rst_to_md(v.doc)))
+        rows.append(((code(v.name), "paper" if v.paper else "extra", rst_to_md(v.doc),
+                      code(_enum(v.centre)), cell(body), code(penalty) if penalty else "—"),
+                     (code(v.name), cell(deadline), code(v.shooting), code(v.termination), cell(chain))))
     text = (BANNER.format(source="`controllers.variants.VARIANTS`")
             + "# NMPC variants\n\n"
             "Each variant is one {py:class}`~controllers.variants.Variant` record; the problem "
@@ -357,8 +357,12 @@ def variants_page(written: list[Path]) -> None:
             "docs/formulation.md §4 ([formulation](../formulation.md)), the extras §7 and §8. "
             f"Deadlines are shown at the default sampling period T_s = {dt:g} s; they apply only "
             "when a deployment deadline is asked for (`realtime=True`).\n\n"
-            + table(("variant", "kind", "centre rows", "body rows", "penalty", "deadline", "shooting",
-                     "termination", "fallback chain", "what it is"), rows))
+            + "## The problem\n\n"
+            + table(("variant", "kind", "what it is", "centre rows", "body rows", "penalty"),
+                    [r[0] for r in rows])
+            + "\n## Its solver and fallbacks\n\n"
+            + table(("variant", "deadline", "shooting", "termination", "fallback chain"),
+                    [r[1] for r in rows]))
     _write(DOCS / "reference" / "variants.md", text, written)
 
 
@@ -366,9 +370,9 @@ def metrics_page(written: list[Path]) -> None:
     from corridor_env.metrics import GROUPS, METRICS
 
     rows = [(code(m.name), cell(m.unit), cell(m.group), "bounded" if m.bounded else "signed",
-             code(m.header), code(m.display_header or m.header), f"{m.scale:g}",
-             "yes" if m.compared else "no", "yes" if m.swept else "no", rst_to_md(m.description))
-            for m in METRICS.values()]
+             rst_to_md(m.description)) for m in METRICS.values()]
+    shown = [(code(m.name), code(m.header), code(m.display_header or m.header), f"{m.scale:g}",
+              "yes" if m.compared else "no", "yes" if m.swept else "no") for m in METRICS.values()]
     text = (BANNER.format(source="`corridor_env.metrics.METRICS`")
             + "# Metrics\n\n"
             "Every metric is one {py:class}`~corridor_env.metrics.Metric` record of "
@@ -377,8 +381,9 @@ def metrics_page(written: list[Path]) -> None:
             "([formulation](../formulation.md)). Groups: " + ", ".join(code(g) for g in GROUPS)
             + ". *Bounded* metrics get bootstrap intervals in the sweep, *signed* ones a Student-t "
             "interval; *scale* is the sweep tables' display factor (1e3: metres shown in mm).\n\n"
-            + table(("metric", "unit", "group", "bounded", "table header", "sweep header", "scale",
-                     "compared", "swept", "definition"), rows))
+            + table(("metric", "unit", "group", "bounded", "definition"), rows)
+            + "\n## How the tables show them\n\n"
+            + table(("metric", "table header", "sweep header", "scale", "compared", "swept"), shown))
     _write(DOCS / "reference" / "metrics.md", text, written)
 
 
