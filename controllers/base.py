@@ -8,13 +8,28 @@ from typing import Any, Protocol, TypedDict, runtime_checkable
 
 import numpy as np
 
+from corridor_env.observation import obs_size
+
+
+def layout_of(size: int) -> str:
+    """The env layout an observation of ``size`` entries comes from (``"a global-frame observation
+    with horizon 20"``), or ``""`` when no corridor env gives that size."""
+    for frame in ("global", "robot"):
+        rows, rest = divmod(int(size) - obs_size(frame, 0), obs_size(frame, 1) - obs_size(frame, 0))
+        if rest == 0 and rows >= 0:
+            return f"a {frame}-frame observation with horizon {rows}"
+    return ""
+
 
 def as_batch(observation: Any, obs_dim: int, dtype: Any = np.float64,
-             detail: str = "") -> tuple[np.ndarray, bool]:
+             detail: str = "", remedy: str = "") -> tuple[np.ndarray, bool]:
     """``(batch (n, obs_dim), single)`` for one observation ``(obs_dim,)`` or a batch.
 
-    Raises ValueError naming ``observation`` on any other shape (``detail`` is appended to the
-    message). Values are not checked: non-finite observations are each controller's fallback.
+    Raises ValueError naming ``observation`` on any other shape: the message gives the layout the
+    observation comes from (:func:`layout_of`), ``detail`` (what the controller expects) and
+    ``remedy`` (the call that builds a controller for the env in hand, e.g.
+    ``"KanayamaPolicy.from_env(env)"``). Values are not checked: non-finite observations are each
+    controller's fallback.
     """
     try:
         obs = np.asarray(observation, dtype=dtype)
@@ -24,8 +39,12 @@ def as_batch(observation: Any, obs_dim: int, dtype: Any = np.float64,
     single = obs.ndim == 1
     batch = obs.reshape(1, -1) if single else obs
     if batch.ndim != 2 or batch.shape[1] != obs_dim:
+        got = np.shape(observation)
+        source = layout_of(got[-1]) if len(got) in (1, 2) else ""
+        fix = (f"; for the observations of another env, build the controller for it: {remedy}"
+               if remedy else "")
         raise ValueError(f"observation must have shape ({obs_dim},) or (n, {obs_dim}){detail}, "
-                         f"got {np.shape(observation)}")
+                         f"got {got}" + (f" ({source})" if source else "") + fix)
     return batch, single
 
 

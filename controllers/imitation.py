@@ -331,7 +331,8 @@ class ILPolicy(StatelessController):
         t0 = time.perf_counter()
         frame, horizon, env_limit = self.input_layout
         batch, single = as_batch(observation, obs_size(frame, horizon), np.float32,
-                                 f" (env with obs_frame={frame!r}, horizon={horizon})")
+                                 f" (env with obs_frame={frame!r}, horizon={horizon})",
+                                 "policy.adapt_to(env) or ILPolicy.from_env(env, model)")
         n = len(batch)
         finite = np.isfinite(batch).all(axis=1)
         actions = np.zeros((n, 2), dtype=np.float32)

@@ -119,7 +119,8 @@ class KanayamaPolicy(StatelessController):
         law reads only the header and preview rows 0 and 1, but a NaN later in the preview still
         means a broken observation, as the NMPC policies treat it) gives zero torque with status
         ``invalid_observation`` (``fallback_source="zero"``)."""
-        batch, single = as_batch(observation, self.obs_dim)
+        batch, single = as_batch(observation, self.obs_dim, detail=f" (horizon {self.horizon}, global frame)",
+                                 remedy="KanayamaPolicy.from_env(env)")
         actions = np.zeros((len(batch), 2), dtype=np.float32)
         infos = []
         for i, o in enumerate(batch):

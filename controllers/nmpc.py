@@ -380,7 +380,7 @@ class NMPCPolicy:
 
     def _predict(self, observation: Any, state: Any, episode_start: Any) -> tuple[np.ndarray, Any]:
         self._t_start = time.perf_counter()  # the deployment deadline counts from here (wall)
-        obs, single = as_batch(observation, self.obs_dim)
+        obs, single = as_batch(observation, self.obs_dim, remedy="NMPCPolicy.from_env(env, ...)")
         n = obs.shape[0]
         starts = None if episode_start is None else np.asarray(episode_start, dtype=bool).reshape(-1)
         if starts is not None and starts.size not in (1, n):

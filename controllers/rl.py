@@ -302,8 +302,9 @@ class RLPolicy:
     def adapt_to(self, env: gym.Env) -> RLPolicy:
         """Accept the observations of ``env`` (its frame and horizon), converting them to the
         model's layout inside :meth:`predict` (float32 round-off aside, the same observation the
-        model's own env gives). ValueError when ``env`` previews fewer rows than the model needs
-        or is in the robot frame while the model wants the global one."""
+        model's own env gives); the model's own layout (:meth:`make_env`) is still accepted as it
+        is. ValueError when ``env`` previews fewer rows than the model needs or is in the robot
+        frame while the model wants the global one."""
         base = env.unwrapped
         frame, horizon = getattr(base, "obs_frame", None), getattr(base, "horizon", None)
         if frame is None or horizon is None:
@@ -321,6 +322,10 @@ class RLPolicy:
                              "this model was trained on (the unwrapped heading is lost)")
         self.input_layout = (str(frame), int(horizon), float(base.params.torque_limit))
         return self
+
+    def _layout_text(self) -> str:
+        frame, horizon = self._model_layout()
+        return f"obs_frame={frame!r}, horizon={horizon}"
 
     def _model_layout(self) -> tuple[str, int]:
         frame = str(self.env_kwargs.get("obs_frame", "global"))
@@ -419,7 +424,8 @@ class RLPolicy:
 
     # ------------------------------------------------------------------ envs
     def make_env(self, scenario: str = "recovery_line", **overrides: Any) -> gym.Env:
-        """``CorridorTracking-v0`` for ``scenario`` with the training observation layout."""
+        """``CorridorTracking-v0`` for ``scenario`` with the training observation layout; :meth:`predict`
+        acts on it whether or not the policy was adapted to another env (:meth:`adapt_to`)."""
         import corridor_env  # noqa: F401  (registers the env id)
         from corridor_env.env_ids import ENV_ID
 
@@ -443,18 +449,24 @@ class RLPolicy:
 
         Like the other controllers, a non-finite observation gives zero torque with status
         ``invalid_observation`` (``success`` False, ``fallback_source="zero"``) instead of an exception;
-        the finite rows of a batch go through the network as usual. A wrong shape raises
-        ValueError."""
+        the finite rows of a batch go through the network as usual. Observations come in the
+        model's own layout (:meth:`make_env`) or, after :meth:`adapt_to` / :meth:`from_env`, in that
+        env's; the two never have the same length unless they are the same layout. Any other shape
+        raises ValueError naming the call that builds a policy for the env in hand."""
         t0 = time.perf_counter()
-        if self.input_layout is not None:
+        own = np.shape(observation)[-1:] == (self.obs_dim,)
+        if self.input_layout is not None and not own:
             frame, horizon, limit = self.input_layout
             batch, single = as_batch(observation, obs_size(frame, horizon), np.float32,
-                                     f" (env with obs_frame={frame!r}, horizon={horizon})")
+                                     f" (the env it was adapted to: obs_frame={frame!r}, horizon={horizon}; "
+                                     f"or ({self.obs_dim},), its own layout: make_env())",
+                                     "policy.adapt_to(env)")
             mine = self._model_layout()
             batch = convert_observations(batch, frame, horizon, mine[0], mine[1], limit)
         else:
             batch, single = as_batch(observation, self.obs_dim, np.float32,
-                                     f" (env built with {self.env_kwargs})")
+                                     f" (the model's own layout, make_env(): {self._layout_text()})",
+                                     "RLPolicy.from_env(env, name_or_dir), or policy.adapt_to(env)")
         n = len(batch)
         finite = np.isfinite(batch).all(axis=1)
         action = np.zeros((n, ACTION_DIM), dtype=np.float32)

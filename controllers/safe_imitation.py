@@ -131,7 +131,7 @@ class SafeILPolicy:
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         """Normalised torques (float32 in [-1, 1]) for one global-frame observation or a batch."""
         t0 = time.perf_counter()
-        batch, single = as_batch(observation, self.obs_dim)
+        batch, single = as_batch(observation, self.obs_dim, remedy="SafeILPolicy.from_env(env)")
         n = len(batch)
         starts = None if episode_start is None else np.asarray(episode_start, dtype=bool).reshape(-1)
         if starts is not None and starts.size not in (1, n):

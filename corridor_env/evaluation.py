@@ -4,8 +4,9 @@
 ``predict``; picklable by joblib for ``n_jobs > 1``, which lambdas and closures are through
 cloudpickle) or a :class:`PolicySpec` (a factory with the env keywords it needs). Controller names
 (``"nmpc_improved"``, ``"rl_ppo"``) are resolved above this layer, by
-``corridor_nmpc.experiments.evaluate``. Suites (:data:`SUITES`) are ``paper``, ``aisles`` or any list
-of scenario / multi-IC study names or :class:`Case` objects. Every episode is
+``corridor_nmpc.experiments.evaluate``. Suites (:data:`SUITE_NAMES`) are ``paper``, ``aisles``,
+``heldout`` or any list of suite / scenario / multi-IC study names or :class:`Case` objects. Every
+episode is
 :func:`corridor_env.runner.run_episode`, one task per (case, label) on joblib's current backend.
 The result is plain data (:class:`EvaluationResult`); ``corridor_env.report`` writes it.
 """
@@ -28,8 +29,8 @@ import numpy as np
 
 from corridor_env.env_ids import ENV_ID
 from corridor_env.metrics import aggregate_metrics, fallback_pct, infeasible_start
-from corridor_env.params import MAX_N_SAMPLES, check_integer, check_n_jobs
-from corridor_env.runner import Policy, run_episode
+from corridor_env.params import MAX_N_SAMPLES, check_integer, check_n_jobs, check_writable_dir
+from corridor_env.runner import Policy, PolicyContractError, check_policy, run_episode
 from corridor_env.scenarios import MULTI_IC_STUDIES, SCENARIOS, episodes_of
 
 logger = logging.getLogger(__name__)
@@ -44,6 +45,14 @@ AISLE_TABLES: tuple[str, ...] = ("s_curve", "aisle_turn", "lane_change")
 SUITES: Mapping[str, tuple[str, ...]] = {"paper": PAPER_TABLES, "aisles": AISLE_TABLES}
 #: The frozen held-out test family (:mod:`corridor_env.heldout`), a suite of its own cases.
 HELDOUT_SUITE = "heldout"
+#: Every suite name ``evaluate`` takes, and what each runs (``corridor-nmpc list`` shows them).
+SUITE_NAMES: tuple[str, ...] = (*SUITES, HELDOUT_SUITE)
+SUITE_DESCRIPTIONS: Mapping[str, str] = {
+    "paper": "every table of the paper's study: " + ", ".join(PAPER_TABLES),
+    "aisles": "the curving aisles: " + ", ".join(AISLE_TABLES),
+    HELDOUT_SUITE: "the frozen held-out family of 40 cases (corridor_env.heldout; line, circle, curve, "
+                   "plant, ood)",
+}
 #: Series kept per episode for the figures (``keep_series=True``).
 SERIES_KEYS = ("t", "x", "y", "x_ref", "y_ref", "e_lat", "e_lon", "e_psi")
 
@@ -112,22 +121,46 @@ def case_of(name: str, n_samples: int | None = None) -> Case:
                 description=desc)
 
 
-def cases_of(suite: str | Sequence[str | Case], n_samples: int | None = None) -> list[Case]:
-    """Cases of a suite name, or of a list of scenario / study names and :class:`Case` objects."""
-    if isinstance(suite, str) and suite == HELDOUT_SUITE:
+def unknown_name_message(value: object, what: str = "suite") -> str:
+    """The error of a name that is no suite, scenario or multi-IC study: every choice of each
+    kind, and the closest one."""
+    from corridor_env.params import did_you_mean
+
+    names = [*SUITE_NAMES, *SCENARIOS, *MULTI_IC_STUDIES]
+    return (f"{what} must be a suite ({', '.join(SUITE_NAMES)}), a scenario ({', '.join(SCENARIOS)}) or a "
+            f"multi-IC study ({', '.join(MULTI_IC_STUDIES)}), got {value!r}{did_you_mean(value, names)}")
+
+
+def is_case_name(name: object) -> bool:
+    """A suite, scenario or multi-IC study name."""
+    return isinstance(name, str) and (name in SUITE_NAMES or name in SCENARIOS or name in MULTI_IC_STUDIES)
+
+
+def _suite_cases(name: str, n_samples: int | None) -> list[Case]:
+    if name == HELDOUT_SUITE:
         from corridor_env.heldout import case_records
 
         return [Case(**r) for r in case_records(n_samples=n_samples)]
-    if isinstance(suite, str):
-        if suite in SUITES:
-            names: Sequence[str | Case] = SUITES[suite]
-        else:
-            names = [suite]
-    else:
-        names = list(suite)
-    if not names:
+    return [case_of(n, n_samples) for n in SUITES[name]]
+
+
+def cases_of(suite: str | Sequence[str | Case], n_samples: int | None = None) -> list[Case]:
+    """Cases of a suite name (:data:`SUITE_NAMES`), or of a list of suite / scenario / study names and
+    :class:`Case` objects (a suite in the list stands for its cases). An unknown name is a
+    ValueError listing the suites, scenarios and studies, with the closest one."""
+    items: list[Any] = [suite] if isinstance(suite, str) else list(suite)
+    if not items:
         raise ValueError("suite must name at least one scenario")
-    out = [n if isinstance(n, Case) else case_of(n, n_samples) for n in names]
+    out: list[Case] = []
+    for i, item in enumerate(items):
+        if isinstance(item, Case):
+            out.append(item)
+        elif not is_case_name(item):
+            raise ValueError(unknown_name_message(item, "suite" if isinstance(suite, str) else f"suite[{i}]"))
+        elif item in SUITE_NAMES:
+            out += _suite_cases(item, n_samples)
+        else:
+            out.append(case_of(item, n_samples))
     dup = [n for n, k in Counter(c.name for c in out).items() if k > 1]
     if dup:
         raise ValueError(f"suite has duplicate case names {dup}")
@@ -256,6 +289,7 @@ class _Counted:
     def __init__(self, policy: Any) -> None:
         self.policy = policy
         self.step = 0
+        self._contract_name = type(policy).__name__
 
     @property
     def last_info(self) -> Any:
@@ -279,6 +313,11 @@ def _run_task(case: Case, label: str, factory: PolicyFactory, env_kwargs: Mappin
         except Exception as exc:
             raise PolicyError(f"policy {label!r} on case {case.name!r}: its factory raised "
                               f"{type(exc).__name__}: {exc}", label, case.name, None) from exc
+        try:
+            check_policy(policy)
+        except PolicyContractError as exc:
+            raise PolicyError(f"policy {label!r} on case {case.name!r}: its factory returned a policy that "
+                              f"breaks the contract: {exc}", label, case.name, None) from exc
         records = []
         for index, (offset, options) in enumerate(case.episodes):
             reset = getattr(policy, "reset", None)
@@ -288,6 +327,11 @@ def _run_task(case: Case, label: str, factory: PolicyFactory, env_kwargs: Mappin
             counted = _Counted(policy)
             try:
                 res = run_episode(env, counted, seed=ep_seed, options=dict(options) if options else None)
+            except PolicyContractError as exc:
+                step = max(counted.step - 1, 0)  # predict returned: the step it returned at
+                raise PolicyError(f"policy {label!r} on case {case.name!r} (episode {index}, seed "
+                                  f"{ep_seed}) broke the contract at step {step}: {exc}", label,
+                                  case.name, step) from exc
             except Exception as exc:
                 raise PolicyError(f"policy {label!r} on case {case.name!r} (episode {index}, seed "
                                   f"{ep_seed}) raised at step {counted.step}: {type(exc).__name__}: "
@@ -421,7 +465,8 @@ def evaluate(
     """Evaluate every policy on every case of ``suite`` (see the module docstring).
 
     ``only`` restricts some cases to some labels (``{case: labels}``; the paper's study runs each
-    scenario with the controllers the paper ran on it). ``n_samples`` shortens every episode
+    scenario with the controllers the paper ran on it); a label it names must be in ``policies``,
+    and a case or label left without a task is logged as a warning. ``n_samples`` shortens every episode
     (smoke runs). ``keep_series=False`` drops the per-sample series (large sweeps).
     ``checkpoint``: a directory where every finished (case, label) task is written as it ends
     (``<key>.json``, :func:`task_key`); tasks found there are loaded instead of run, so an
@@ -443,9 +488,19 @@ def evaluate(
         bad = sorted(set(only) - names)
         if bad:
             raise ValueError(f"only: unknown case(s) {bad}; cases: {sorted(names)}")
-        only = {k: set(v) for k, v in only.items()}
+        only = {k: {v} if isinstance(v, str) else set(v) for k, v in only.items()}
+        unknown = sorted({lab for labs in only.values() for lab in labs} - set(policies))
+        if unknown:
+            raise ValueError(f"only: label(s) {unknown} are not in policies {list(policies)}")
     tasks = [(c, label) for c in cases for label in policies
              if only is None or c.name not in only or label in only[c.name]]
+    idle = [c.name for c in cases if not any(t[0] is c for t in tasks)]
+    if idle:
+        logger.warning("no policy runs on case(s) %s (only: %s); they are left out", idle,
+                       {k: sorted(only[k]) for k in idle} if only is not None else {})
+    unused = [label for label in policies if not any(t[1] == label for t in tasks)]
+    if unused:
+        logger.warning("policies %s run on no case (only); they are left out of the result", unused)
     # Longest tasks first keeps every worker busy to the end.
     tasks.sort(key=lambda t: -len(t[0].episodes) * t[0].n_samples)
     done: list[EpisodeRecord] = []
@@ -453,7 +508,7 @@ def evaluate(
     if checkpoint is not None:
         if keep_series:
             raise ValueError("checkpoint needs keep_series=False (series are not checkpointed)")
-        ckpt = Path(checkpoint)
+        ckpt = check_writable_dir("checkpoint", checkpoint)
         ckpt.mkdir(parents=True, exist_ok=True)
         todo = []
         for c, label in tasks:

@@ -5,10 +5,14 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import difflib
 import math
 import numbers
-from collections.abc import Mapping
+import os
+import tempfile
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
@@ -81,13 +85,60 @@ def check_bool(name: str, value: object) -> bool:
     return bool(value)
 
 
+def did_you_mean(value: object, choices: Iterable[str]) -> str:
+    """``"; did you mean 'x'?"`` for the choice closest to ``value`` (difflib), or ``""``."""
+    if not isinstance(value, str):
+        return ""
+    close = difflib.get_close_matches(value, list(choices), n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
 def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
-    """``value`` if it is one of the strings ``choices``, else an error naming ``name``."""
+    """``value`` if it is one of the strings ``choices``, else an error naming ``name`` (with the
+    closest choice, :func:`did_you_mean`)."""
     if not isinstance(value, str):
         raise ParameterTypeError(f"{name} must be one of {choices}, got {value!r}")
     if value not in choices:
-        raise ValueError(f"{name} must be one of {choices}, got {value!r}")
+        raise ValueError(f"{name} must be one of {choices}, got {value!r}{did_you_mean(value, choices)}")
     return value
+
+
+def writable_dir_problem(path: str | os.PathLike[str]) -> str | None:
+    """Why a directory cannot be written at ``path`` (None when it can): ``path`` is an existing
+    directory, or its nearest existing parent is, and a file can be created there. Tried with a
+    temporary file that is removed at once (permission bits do not tell for root, nor for a
+    read-only mount); nothing else is created."""
+    target = Path(path)
+    if target.exists() and not target.is_dir():
+        return "exists and is not a directory"
+    parent = target
+    while not parent.exists():
+        if parent.parent == parent:
+            break
+        parent = parent.parent
+    if not parent.is_dir():
+        return f"cannot be created ({parent} is not a directory)"
+    try:
+        fd, probe = tempfile.mkstemp(dir=parent, prefix=".corridor-nmpc-write-test-")
+    except OSError as exc:
+        why = exc.strerror or str(exc)
+        if parent == target:
+            return f"is not writable ({why})"
+        return f"cannot be created ({parent} is not writable: {why})"
+    os.close(fd)
+    os.unlink(probe)
+    return None
+
+
+def check_writable_dir(name: str, path: object) -> Path:
+    """``path`` as a :class:`~pathlib.Path` of a directory that can be written (it may not exist
+    yet: :func:`writable_dir_problem`), or a ValueError naming ``name``."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise ParameterTypeError(f"{name} must be a path, got {path!r}")
+    problem = writable_dir_problem(path)
+    if problem is not None:
+        raise ValueError(f"{name} {str(path)!r}: {problem}")
+    return Path(path)
 
 
 #: Longest episode accepted, in samples (83 min at the paper's T_s = 0.05 s; its longest run is 1280).

@@ -1,4 +1,5 @@
-"""Matplotlib rendering of the corridor scene: aisle walls, ±d_safe band, reference path, robot body.
+"""Matplotlib rendering of the corridor scene: aisle walls, ±d_safe band, reference path, robot body
+(lines in the figures' style, ``corridor_env.figure_style``).
 
 The renderer is built from the robot parameters and the reference (states and the error
 headings of the corridor, e.g. ``env.reference_window(0, n)[0]`` and ``env.error_headings(0, n)``)
@@ -11,6 +12,7 @@ import math
 
 import numpy as np
 
+from corridor_env import figure_style as style
 from corridor_env.footprint import body_points
 from corridor_env.geometry import offset_curve
 from corridor_env.params import RobotParams
@@ -53,9 +55,9 @@ class CorridorRenderer:
         self.view = view
         self.fps = fps
         # The static lines, computed once: aisle walls and the corridor band.
-        self._bands = [(offset_curve(states, heading, off), style)
-                       for off, style in ((params.aisle_width / 2, "k-"), (-params.aisle_width / 2, "k-"),
-                                          (params.d_safe, "g--"), (-params.d_safe, "g--"))]
+        self._bands = [(offset_curve(states, heading, off), kind)
+                       for off, kind in ((params.aisle_width / 2, "wall"), (-params.aisle_width / 2, "wall"),
+                                         (params.d_safe, "d_safe"), (-params.d_safe, "d_safe"))]
         if human:
             import matplotlib.pyplot as plt
 
@@ -78,19 +80,21 @@ class CorridorRenderer:
         n = len(states)
         ax = self.ax
         ax.clear()
-        for pts, style in self._bands:
-            ax.plot(pts[:, 0], pts[:, 1], style, lw=1.5 if style == "k-" else 1.0)
-        ax.plot(states[:, 0], states[:, 1], color="tab:blue", lw=0.8, label="reference")
+        for pts, kind in self._bands:
+            ax.plot(pts[:, 0], pts[:, 1], **style.line(kind, label=None))
+        ax.plot(states[:, 0], states[:, 1], **style.line("reference"))
         X = np.asarray(state, dtype=np.float64)
         corners = body_corners(X, p.robot_length, p.robot_width)
         ax.fill(corners[:, 0], corners[:, 1], color="tab:orange", alpha=0.5)
         ax.arrow(X[0], X[1], 0.5 * math.cos(X[2]), 0.5 * math.sin(X[2]), width=0.02,
                  color="tab:red")
         ref = states[min(int(k), n - 1)]
-        ax.plot(ref[0], ref[1], "bo", ms=3)
+        ax.plot(ref[0], ref[1], "o", color=style.LINES["reference"]["color"], ms=3)
         ax.set_xlim(X[0] - self.view, X[0] + self.view)
         ax.set_ylim(X[1] - self.view, X[1] + self.view)
         ax.set_aspect("equal")
+        ax.set_xlabel(style.axis_label("x"))
+        ax.set_ylabel(style.axis_label("y"))
         ax.set_title(f"{self.title}  t = {int(k) * p.dt:.2f} s")
         self.fig.canvas.draw()
         if self.human:

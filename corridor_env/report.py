@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from corridor_env import figure_style as style
 from corridor_env.geometry import offset_curve
 from corridor_env.metrics import (
     BOUNDED_KEYS,
@@ -194,78 +195,100 @@ def write_comparison(result: EvaluationResult, out: str | Path, *, command: str 
     return out
 
 
-def _label(recs: list[EpisodeRecord]) -> str:
-    return recs[0].label + (" (N/A, fallback)" if any(r.infeasible_start for r in recs) else "")
+def _is_na(recs: list[EpisodeRecord]) -> bool:
+    """The table entry of these episodes is the paper's N/A (an infeasible first step)."""
+    return any(r.infeasible_start for r in recs)
 
 
 def plot_case(case: Case, records: list[EpisodeRecord], path: Path, labels: Sequence[str]) -> Path:
     """Single-episode case: the trajectory in the corridor (first seconds) and the three errors
-    over time, every label overlaid. Multi-episode case: the lateral error of each episode, one
-    panel per label."""
+    over time, every label overlaid. Multi-episode case: the lateral error of each start, one panel
+    per label, in the label's colour. Labels whose entry is N/A (:func:`_is_na`) are not drawn; the
+    figure says which (``corridor_env.figure_style``: colours, lines, units)."""
     plt = _pyplot()
     env = case.make_env()
     base = env.unwrapped
     p = base.params
     n = base.n_samples
+    colors = style.controller_colors(labels)
     by = {lab: [r for r in records if r.label == lab] for lab in labels}
     by = {lab: rs for lab, rs in by.items() if rs}
+    na = [lab for lab, rs in by.items() if _is_na(rs)]
+    drawn = {lab: rs for lab, rs in by.items() if lab not in na}
+    note = style.na_note(na)
     if case.multi:
-        fig, axes = plt.subplots(1, len(by), figsize=(4 * len(by), 3.5), sharey=True, squeeze=False)
-        for ax, rs in zip(axes[0], by.values(), strict=True):
-            for r in rs:
-                ax.plot(r.series["t"], r.series["e_lat"], lw=0.9)
-            for off in (p.d_safe, -p.d_safe):
-                ax.axhline(off, color="g", ls="--", lw=0.8)
-            ax.set_title(_label(rs), fontsize=9)
-            ax.set_xlabel("t (s)")
+        fig, axes = plt.subplots(1, max(len(by), 1), figsize=(4 * max(len(by), 1), 3.8), sharey=True,
+                                 squeeze=False)
+        for ax, (lab, rs) in zip(axes[0], by.items(), strict=True):
+            ax.set_title(lab, fontsize=style.TITLE_FONTSIZE, color=colors[lab])
+            ax.set_xlabel(style.axis_label("t"))
             ax.set_xlim(0, min(10.0, (n - 1) * p.dt))
             ax.grid(alpha=0.3)
-        axes[0, 0].set_ylabel("e_lat (m)")
-        fig.suptitle(f"{case.name}: lateral error, {len(case.episodes)} initial conditions")
+            if lab in na:
+                ax.text(0.5, 0.5, "N/A (infeasible first step)\nnot drawn", transform=ax.transAxes,
+                        ha="center", va="center", fontsize=style.TITLE_FONTSIZE, color="0.35")
+                style.corridor_lines(ax, p.d_safe, p.wall_clearance, labels=False)
+                continue
+            for i, r in enumerate(rs):
+                ax.plot(r.series["t"], r.series["e_lat"], color=colors[lab], **style.START_LINE,
+                        label=f"{lab}: one line per start" if i == 0 else None)
+            style.corridor_lines(ax, p.d_safe, p.wall_clearance)
+        axes[0, 0].set_ylabel(style.axis_label("e_lat"))
+        lim = 2.5 * p.wall_clearance
+        lo_, hi_ = axes[0, 0].get_ylim()
+        axes[0, 0].set_ylim(max(lo_, -lim), min(hi_, lim))
+        handles: dict[str, Any] = {}
+        for ax in axes[0]:
+            for h, text in zip(*ax.get_legend_handles_labels(), strict=True):
+                handles.setdefault(text, h)
+        if handles:
+            fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=min(len(handles), 7),
+                       fontsize=style.LEGEND_FONTSIZE, frameon=False)
+        title = f"{case.name}: lateral error from {len(case.episodes)} starts"
+        fig.suptitle(title + (f" ({note})" if note else ""), fontsize=10)
+        fig.tight_layout(rect=(0, 0.08, 1, 1))
     else:
         ref_states, _ = base.reference_window(0, n)
         heading = base.error_headings(0, n)
         fig, axes = plt.subplots(2, 2, figsize=(12, 8))
         ax = axes[0, 0]
-        for off, style in ((p.aisle_width / 2, "k-"), (-p.aisle_width / 2, "k-"),
-                           (p.d_safe, "g--"), (-p.d_safe, "g--")):
-            w = offset_curve(ref_states, heading, off)
-            ax.plot(w[:, 0], w[:, 1], style, lw=1.0 if style == "k-" else 0.8)
-        ax.plot(ref_states[:, 0], ref_states[:, 1], color="0.5", lw=0.8, label="reference")
-        for rs in by.values():
-            ax.plot(rs[0].series["x"], rs[0].series["y"], lw=1.2, label=_label(rs))
+        for kind, half in (("wall", p.aisle_width / 2), ("d_safe", p.d_safe)):
+            for i, off in enumerate((half, -half)):
+                w = offset_curve(ref_states, heading, off)
+                ax.plot(w[:, 0], w[:, 1], **style.line(kind, label=None if i else style.LINES[kind]["label"]))
+        ax.plot(ref_states[:, 0], ref_states[:, 1], **style.line("reference"))
+        for lab, rs in drawn.items():
+            ax.plot(rs[0].series["x"], rs[0].series["y"], color=colors[lab], **style.RUN_LINE, label=lab)
         zoom = ref_states[: min(n, ZOOM_SAMPLES), :2]
         lo, hi = zoom.min(axis=0) - 0.4, zoom.max(axis=0) + 0.4
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
         ax.set_aspect("equal", adjustable="box")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-        ax.set_title(f"{case.name}: first {ZOOM_SAMPLES * p.dt:.0f} s of the trajectory "
-                     "(walls black, ±d_safe green)", fontsize=9)
-        ax.legend(fontsize=8)
-        for ax, key, unit in ((axes[0, 1], "e_lat", "m"), (axes[1, 0], "e_lon", "m"),
-                              (axes[1, 1], "e_psi", "rad")):
-            for rs in by.values():
-                ax.plot(rs[0].series["t"], rs[0].series[key], lw=1.2, label=_label(rs))
+        ax.set_xlabel(style.axis_label("x"))
+        ax.set_ylabel(style.axis_label("y"))
+        ax.set_title(f"{case.name}: first {ZOOM_SAMPLES * p.dt:.0f} s of the trajectory",
+                     fontsize=style.TITLE_FONTSIZE)
+        style.legend(ax, loc="best")
+        for ax, key in ((axes[0, 1], "e_lat"), (axes[1, 0], "e_lon"), (axes[1, 1], "e_psi")):
+            for lab, rs in drawn.items():
+                ax.plot(rs[0].series["t"], rs[0].series[key], color=colors[lab], **style.RUN_LINE, label=lab)
             if key == "e_lat":
-                for off in (p.d_safe, -p.d_safe):
-                    ax.axhline(off, color="g", ls="--", lw=0.8)
-                for off in (p.wall_clearance, -p.wall_clearance):
-                    ax.axhline(off, color="k", lw=0.8)
+                style.corridor_lines(ax, p.d_safe, p.wall_clearance)
                 lim = 2.5 * p.wall_clearance
                 lo_, hi_ = ax.get_ylim()
                 ax.set_ylim(max(lo_, -lim), min(hi_, lim))
-            ax.set_xlabel("t (s)")
-            ax.set_ylabel(f"{key} ({unit})")
+            ax.set_xlabel(style.axis_label("t"))
+            ax.set_ylabel(style.axis_label(key))
             ax.grid(alpha=0.3)
-        axes[0, 1].set_title("lateral error (±d_safe dashed, wall clearance solid; clipped at "
-                             f"±{2.5 * p.wall_clearance:.2f} m)", fontsize=9)
-        axes[0, 1].legend(fontsize=8)
-        fig.suptitle(case.description or case.name)
+            style.legend(ax, loc="best")
+        axes[0, 1].set_title(f"lateral error (clipped at ±{2.5 * p.wall_clearance:.2f} m)",
+                             fontsize=style.TITLE_FONTSIZE)
+        axes[1, 0].set_title("longitudinal error", fontsize=style.TITLE_FONTSIZE)
+        axes[1, 1].set_title("heading error", fontsize=style.TITLE_FONTSIZE)
+        fig.suptitle((case.description or case.name) + (f"\n{note}" if note else ""), fontsize=11)
+        fig.tight_layout()
     env.close()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=style.DPI)
     plt.close(fig)
     return path
 
@@ -336,6 +359,7 @@ def plot_sweep(results: list[dict[str, Any]], controllers: Sequence[str], out: P
     ``heatmap_<metric>.png`` (controller × condition)."""
     plt = _pyplot()
     written = []
+    colors = style.controller_colors(controllers)
     axes: dict[str, list[dict[str, Any]]] = {}
     for r in results:
         axes.setdefault(r["axis"], []).append(r)
@@ -346,6 +370,8 @@ def plot_sweep(results: list[dict[str, Any]], controllers: Sequence[str], out: P
         for ax, metric in zip(axs[0], axis_metrics, strict=True):
             scale = _scale(metric)
             for i, ctrl in enumerate(controllers):
+                if not any(r["controller"] == ctrl for r in rows):
+                    continue  # a controller of other axes only (the *_dc ones: delay)
                 by = {r["label"]: r["metrics"][metric] for r in rows if r["controller"] == ctrl}
                 xs = np.arange(len(labels)) + (i - len(controllers) / 2) * 0.04
                 ys = np.array([by[lab]["mean"] if lab in by and by[lab]["mean"] is not None else np.nan
@@ -356,22 +382,23 @@ def plot_sweep(results: list[dict[str, Any]], controllers: Sequence[str], out: P
                                else np.nan for lab in labels], dtype=float)
                 err = np.nan_to_num(np.vstack([ys - lo, hi - ys]), nan=0.0)
                 ax.errorbar(xs, scale * ys, yerr=scale * np.clip(err, 0.0, None), marker="o", ms=3,
-                            capsize=2, label=ctrl)
+                            capsize=2, label=ctrl, color=colors[ctrl], lw=style.RUN_LINE["lw"])
             if _signed(metric):
-                ax.axhline(0.0, color="k", lw=0.8)
+                ax.axhline(0.0, **style.line("wall", label="wall (clearance 0)"))
                 finite = [scale * r["metrics"][metric]["mean"] for r in rows
                           if r["metrics"][metric]["mean"] is not None]
                 if finite:
                     lo_, hi_ = np.percentile(finite, [10, 100])
                     ax.set_ylim(min(lo_, 0.0) - 10.0, hi_ + 10.0)  # robust: outliers go off-scale
             ax.set_xticks(range(len(labels)), labels, rotation=20, fontsize=8)
-            ax.set_title(display_header(metric))
+            ax.set_title(display_header(metric), fontsize=style.TITLE_FONTSIZE + 1)
+            ax.set_xlabel(f"{axis} level", fontsize=8)
             ax.grid(alpha=0.3)
-        axs[0, 0].legend(fontsize=7)
+        style.legend(axs[0, 0])
         fig.suptitle(f"{axis} (mean, 95 % interval; clearance axis clipped at the 10th percentile)")
         fig.tight_layout()
         p = out / f"axis_{axis}.png"
-        fig.savefig(p, dpi=110)
+        fig.savefig(p, dpi=style.DPI)
         plt.close(fig)
         written.append(p)
     conds = list(dict.fromkeys(r["condition"] for r in results))
@@ -422,39 +449,50 @@ def _heatmap(results: list[dict[str, Any]], controllers: Sequence[str], conds: l
     ax.set_yticks(range(len(controllers)), list(controllers), fontsize=8)
     ax.set_title(f"{display_header(metric)} (mean over the initial conditions)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=style.DPI)
     plt.close(fig)
     return path
 
 
 def comparison_plot(result: EvaluationResult, case: Case, path: Path) -> Path:
-    """Lateral error over time of every label on one case (multi-IC: mean |e_lat| over the ICs)."""
+    """Lateral error over time of every label on one case; multi-IC: each start's |e_lat| as a thin
+    line and their mean as a thick one, in the label's colour. A label whose entry is N/A is drawn
+    dotted and says so (the comparison's table shows its fallback's numbers)."""
     plt = _pyplot()
     env = case.make_env()
     p = env.unwrapped.params
     env.close()
-    fig, ax = plt.subplots(figsize=(9, 4.2))
+    colors = style.controller_colors(result.labels)
+    fig, ax = plt.subplots(figsize=(9, 4.4))
     for label in result.labels:
         recs = result.records(case.name, label)
         if not recs or not recs[0].series:
             continue
+        na = _is_na(recs)
+        kw = {**style.RUN_LINE, **(style.NA_LINE if na else {})}
+        name = style.na_label(label) if na else label
         t = recs[0].series["t"]
-        y = (np.mean([np.abs(r.series["e_lat"]) for r in recs], axis=0) if case.multi
-             else recs[0].series["e_lat"])
-        ax.plot(t, y, lw=1.2, label=label)
-    for s in ((1,) if case.multi else (1, -1)):
-        ax.axhline(s * p.d_safe, color="k", ls="--", lw=0.8)
-        ax.axhline(s * p.wall_clearance, color="r", ls=":", lw=0.8)
+        if case.multi:
+            for r in recs:
+                ax.plot(r.series["t"], np.abs(r.series["e_lat"]), color=colors[label],
+                        **{**style.OVERLAY_START_LINE, **({"ls": style.NA_LINE["ls"]} if na else {})})
+            ax.plot(t, np.mean([np.abs(r.series["e_lat"]) for r in recs], axis=0), color=colors[label],
+                    **{**kw, "lw": 2.0}, label=f"{name}: mean of {len(recs)} starts")
+        else:
+            ax.plot(t, recs[0].series["e_lat"], color=colors[label], **kw, label=name)
+    style.corridor_lines(ax, p.d_safe, p.wall_clearance, symmetric=not case.multi)
     lim = 2.5 * p.wall_clearance
-    ax.set_ylim(-0.01 if case.multi else -lim, lim)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("mean |e_lat| over the ICs [m]" if case.multi else "e_lat [m]")
-    ax.set_title(f"{case.name}: lateral error (dashed: ±d_safe, dotted: wall clearance; clipped at "
-                 f"±{lim:.2f} m)", fontsize=9)
-    ax.legend(fontsize=7, ncol=3)
+    ax.set_ylim(-0.005 if case.multi else -lim, 1.3 * p.wall_clearance if case.multi else lim)
+    ax.set_xlabel(style.axis_label("t"))
+    ax.set_ylabel(style.axis_label("|e_lat|", "m") + " (thin: each start)" if case.multi
+                  else style.axis_label("e_lat"))
+    top = 1.3 * p.wall_clearance if case.multi else lim
+    ax.set_title(f"{case.name}: lateral error (clipped at {'' if case.multi else '±'}{top:.2f} m)",
+                 fontsize=style.TITLE_FONTSIZE)
+    style.legend(ax, ncol=2, loc="upper right")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=style.DPI)
     plt.close(fig)
     return path
 

@@ -23,6 +23,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
+from corridor_env import extras
 from corridor_env.evaluation import Case, EvaluationResult, evaluate
 from corridor_env.metrics import BOUNDED_KEYS, summarise, swept_metrics
 from corridor_env.params import check_integer
@@ -143,6 +144,17 @@ def run_sweep(conds: Sequence[Condition], policies: Mapping[str, Any], seeds: Se
                     only=only, checkpoint=checkpoint)
 
 
+def check_backend(name: str) -> None:
+    """ValueError for an unknown backend name, :class:`corridor_env.extras.MissingExtraError` when
+    its extra is not installed; starts nothing."""
+    if name not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
+    if name == "dask":
+        extras.require("distributed", "cluster", "backend 'dask'")
+    elif name == "ray":
+        extras.require("ray", "cluster", "backend 'ray'")
+
+
 @contextmanager
 def backend(name: str = "loky", address: str | None = None, n_workers: int | None = None
             ) -> Iterator[Any]:
@@ -152,8 +164,9 @@ def backend(name: str = "loky", address: str | None = None, n_workers: int | Non
     ``address``: a ``distributed`` scheduler (``tcp://host:8786``) for ``dask``, a Ray cluster
     (``ray://host:10001`` or ``host:6379``, or ``auto``) for ``ray``; None starts a local one with
     ``n_workers`` single-threaded worker processes (default: the CPU count) on the loopback
-    interface, stopped on exit. Needs the ``cluster`` extra (``pip install 'corridor-nmpc[cluster]'``)
-    for dask and ray: ImportError naming it otherwise."""
+    interface, stopped on exit. Needs the ``cluster`` extra (``pip install "corridor-nmpc[cluster]"``)
+    for dask and ray: :class:`corridor_env.extras.MissingExtraError` (an ImportError) naming it
+    otherwise, before anything starts (:func:`check_backend` tells without starting)."""
     import joblib
 
     if name not in BACKENDS:
@@ -170,11 +183,8 @@ def backend(name: str = "loky", address: str | None = None, n_workers: int | Non
             yield None
         return
     if name == "dask":
-        try:
-            from distributed import Client, LocalCluster
-        except ImportError as exc:
-            raise ImportError("backend 'dask' needs dask[distributed]: "
-                              "pip install 'corridor-nmpc[cluster]'") from exc
+        extras.require("distributed", "cluster", "backend 'dask'")
+        from distributed import Client, LocalCluster
         cluster = None
         if address is None:
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
@@ -196,11 +206,9 @@ def backend(name: str = "loky", address: str | None = None, n_workers: int | Non
             if cluster is not None:
                 cluster.close()
         return
-    try:
-        import ray
-        from ray.util.joblib import register_ray
-    except ImportError as exc:
-        raise ImportError("backend 'ray' needs ray: pip install 'corridor-nmpc[cluster]'") from exc
+    extras.require("ray", "cluster", "backend 'ray'")
+    import ray
+    from ray.util.joblib import register_ray
     started = not ray.is_initialized()
     if started:
         kw: dict[str, Any] = {"address": address, "log_to_driver": False}

@@ -192,6 +192,12 @@ def main(argv: list[str] | None = None) -> int:
                         ("--env-steps", args.env_steps), ("--robots", args.robots)):
         if value < 1:
             ap.error(f"{flag}: must be at least 1, got {value}")
+    if args.conf_file is not None and not args.conf_file.is_file():
+        ap.error(f"--conf-file {args.conf_file}: is not a file")
+    if args.out is not None:
+        from corridor_nmpc.argtypes import out_dir
+
+        out_dir(ap, args.out, "--out")
 
     import torch
     from tqdm import tqdm

@@ -482,8 +482,11 @@ def main(argv: list[str] | None = None) -> int:
                         help="also rewrite this document's block between <!-- bench-solvers:start --> "
                              "and <!-- bench-solvers:end --> (default: none)")
     args = parser.parse_args(argv)
-    if args.readme is not None and not args.readme.is_file():
-        parser.error(f"--readme: {args.readme} is not a file")
+    from corridor_nmpc.argtypes import out_dir, writable_file
+
+    if args.readme is not None:
+        writable_file(parser, args.readme, "--readme")
+    out_dir(parser, args.out, "--out")
     bad = sorted(set(args.variants) - set(NMPC_VARIANTS))
     if bad:
         parser.error(f"unknown variant(s) {bad}; choose from {list(NMPC_VARIANTS)}")

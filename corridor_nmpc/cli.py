@@ -3,7 +3,7 @@
 Examples:
 
     corridor-nmpc reproduce --out results/paper
-    corridor-nmpc compare --scenario recovery_line --controllers nmpc_improved rl_ppo --out results/cmp
+    corridor-nmpc compare --scenarios aisles --controllers nmpc_improved rl_ppo --out results/cmp
     corridor-nmpc robustness --quick --out results/robustness
     corridor-nmpc delay --n-ic 3 --n-samples 40 --out results/delay
     corridor-nmpc train --algo ppo
@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
 import re
 import sys
 import time
@@ -33,7 +32,15 @@ from pathlib import Path
 from typing import Any
 
 from corridor_env.env_ids import RANDOM_ENV_ID
-from corridor_nmpc.argtypes import non_negative_int, positive_int, worker_count
+from corridor_nmpc.argtypes import (
+    add_deprecated_alias,
+    int_range,
+    out_dir,
+    positive_int,
+    require_extra,
+    worker_count,
+    writable_file,
+)
 
 logger = logging.getLogger("corridor_nmpc")
 
@@ -64,33 +71,58 @@ class _Formatter(argparse.RawDescriptionHelpFormatter):
 
 # ---------------------------------------------------------------------------- argument types
 def _samples(text: str) -> int:
+    from corridor_env.params import MAX_N_SAMPLES
+
     value = positive_int(text)
     if value < 2:
         raise argparse.ArgumentTypeError(f"must be at least 2 (the initial state and one step), got {value}")
+    if value > MAX_N_SAMPLES:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_N_SAMPLES} (the env's longest episode), "
+                                         f"got {value}")
     return value
 
 
 def _out_dir(parser: argparse.ArgumentParser, path: Path, flag: str = "--out") -> Path:
-    """An output directory that can be written: an existing directory, or a path whose nearest
-    existing parent is a writable directory. Checked before any work; created only when the
-    results are written (corridor_env.report), so a failed run leaves nothing behind."""
-    if path.exists() and not path.is_dir():
-        parser.error(f"{flag} {path}: exists and is not a directory")
-    parent = path
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-        parser.error(f"{flag} {path}: cannot be created ({parent} is not a writable directory)")
-    return path
+    """``corridor_nmpc.argtypes.out_dir``: a writable output directory, checked before any work."""
+    return out_dir(parser, path, flag)
 
 
-def _check_scenarios(parser: argparse.ArgumentParser, names: Sequence[str], flag: str) -> None:
-    from corridor_env.scenarios import MULTI_IC_STUDIES, SCENARIOS
+def _check_scenarios(parser: argparse.ArgumentParser, names: Sequence[str], flag: str) -> list[str]:
+    """The names (suites, scenarios, multi-IC studies) with duplicates dropped and said; a usage
+    error naming ``flag`` for an unknown one (every suite, scenario and study listed, and the
+    closest)."""
+    from corridor_env.evaluation import is_case_name, unknown_name_message
 
-    known = list(SCENARIOS) + list(MULTI_IC_STUDIES)
-    bad = [n for n in names if n not in known]
+    for name in names:
+        if not is_case_name(name):
+            parser.error(f"{flag}: " + unknown_name_message(name, "each name"))
+    unique = list(dict.fromkeys(names))
+    twice = [n for n in unique if names.count(n) > 1]
+    if twice:
+        logger.warning("%s: %s given more than once; run once", flag, ", ".join(twice))
+    return unique
+
+
+def _controller_list(parser: argparse.ArgumentParser, given: Sequence[str] | None, available: Sequence[str],
+                     extra: Sequence[str] = (), flag: str = "--controllers") -> list[str]:
+    """The controllers to run: ``given`` (default: every ``available`` one) plus ``extra`` (models
+    given by their own flag, which are always run), duplicates said once; a usage error naming
+    ``flag`` for an unknown name (with the closest)."""
+    from corridor_env.params import did_you_mean
+
+    names = list(given) if given else list(available)
+    bad = [c for c in names if c not in available]
     if bad:
-        parser.error(f"{flag}: unknown scenario(s) {bad}; choose from {known}")
+        parser.error(f"{flag}: unknown controller(s) {bad}; available: {list(available)}"
+                     f"{did_you_mean(bad[0], available)}")
+    twice = [n for n in dict.fromkeys(names) if names.count(n) > 1]
+    if twice:
+        logger.warning("%s: %s given more than once; run once", flag, ", ".join(twice))
+    names = list(dict.fromkeys(names))
+    added = [n for n in extra if n not in names]
+    if given and added:
+        logger.info("%s: running the --rl model(s) %s beside them", flag, ", ".join(added))
+    return names + added
 
 
 def _model_dirs(root: Path) -> dict[str, str]:
@@ -141,10 +173,10 @@ def _add_reproduce(sub: Any) -> None:
                        "tables.json ({scenario: {controller: metrics | null}}, multi-IC as mean/std, "
                        "null = N/A), tables.md, runs.json and one figure per table.")
     p.add_argument("--out", type=Path, default=Path("results/paper"), help="output directory")
-    p.add_argument("--jobs", "--n-jobs", dest="jobs", type=worker_count, default=2,
-                   help="parallel worker processes (-1: all cores)")
+    add_deprecated_alias(p, "--jobs", p.add_argument("--n-jobs", type=worker_count, default=2,
+                                                     help="parallel worker processes (-1: all cores)"))
     p.add_argument("--solver", default="sqp", choices=_solver_choices(),
-                   help="NMPC solver (sqp: the fast default; ipopt: the paper's settings)")
+                   help="solver of the NMPC controllers (sqp: the fast default; ipopt: the paper's settings)")
     p.add_argument("--only", nargs="+", default=None, metavar="TABLE",
                    help="restrict to these tables (e.g. recovery_line multi_ic_circle)")
     p.add_argument("--n-samples", type=_samples, default=None,
@@ -162,20 +194,23 @@ def _reproduce(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
     if args.only:
         bad = sorted(set(args.only) - set(PAPER_TABLES))
         if bad:
-            parser.error(f"--only: unknown table(s) {bad}; choose from {list(PAPER_TABLES)}")
+            from corridor_env.params import did_you_mean
+
+            parser.error(f"--only: unknown table(s) {bad}; choose from {list(PAPER_TABLES)}"
+                         f"{did_you_mean(bad[0], PAPER_TABLES)}")
         tables = [t for t in PAPER_TABLES if t in args.only]
     out = _out_dir(parser, args.out)
     policies = _resolve(parser, {v: PolicySpec(f"nmpc_{v}", overrides={"solver": args.solver})
                                  for v in VARIANTS}, "--solver")
-    result = evaluate(policies, tables, n_jobs=args.jobs, n_samples=args.n_samples,
+    result = evaluate(policies, tables, n_jobs=args.n_jobs, n_samples=args.n_samples,
                       only={t: l for t, l in paper_pairs().items() if t in tables})
     result.meta["command"] = "corridor-nmpc reproduce " + " ".join(args.argv)
     result.meta["solver"] = args.solver
     write_evaluation(result, out, figures=not args.no_figures, title="Reproduced simulation study",
-                     header=f"Solver: `{args.solver}`.", n_jobs=args.jobs)
+                     header=f"Solver: `{args.solver}`.", n_jobs=args.n_jobs)
     md = (out / "tables.md").read_text()
     logger.info("%d episodes in %.1f s on %d workers; results in %s", len(result.episodes),
-                result.wall_time_s, args.jobs, out)
+                result.wall_time_s, args.n_jobs, out)
     sys.stdout.write(md)
     return 0
 
@@ -188,46 +223,60 @@ def _add_compare(sub: Any) -> None:
                        "write tables.json (per scenario and controller: metrics, <metric>_std for "
                        "multi-IC, infeasible_start, fallback_pct, action_ms, never_recovered, "
                        "n_episodes), tables.md with notes, runs.json and e_lat_<scenario>.png.")
-    p.add_argument("--scenario", action="append", default=None, metavar="NAME",
-                   help="scenario or multi-IC study (repeatable; default: "
-                   + ", ".join(COMPARE_DEFAULT_SCENARIOS) + ")")
+    add_deprecated_alias(p, "--scenario", p.add_argument(
+        "--scenarios", nargs="+", action="extend", default=None, metavar="NAME",
+        help="scenarios, multi-IC studies or suites (paper, aisles, heldout: their cases); see "
+        "corridor-nmpc list (default: " + " ".join(COMPARE_DEFAULT_SCENARIOS) + ")"))
     p.add_argument("--controllers", nargs="+", default=None, metavar="NAME",
-                   help="controller names (default: every registered one; see corridor-nmpc list)")
+                   help="controller names (default: every registered one and every --rl model; see "
+                   "corridor-nmpc list)")
     p.add_argument("--rl", action="append", type=Path, default=None, metavar="DIR",
-                   help="an extra RL model directory, named rl_<dir name> (repeatable)")
-    p.add_argument("--nmpc-solver", default=None, choices=_solver_choices(),
-                   help="solver of every NMPC controller (default: the NMPC default)")
+                   help="an extra RL model directory, named rl_<dir name> (repeatable; always run, "
+                   "beside --controllers)")
+    add_deprecated_alias(p, "--nmpc-solver", p.add_argument(
+        "--solver", default=None, choices=_solver_choices(),
+        help="solver of the NMPC controllers (default: the NMPC default, sqp)"))
     p.add_argument("--n-samples", type=_samples, default=None,
                    help="override the episode length (quick runs)")
     p.add_argument("--n-jobs", type=worker_count, default=2, help="parallel worker processes (-1: all cores)")
-    p.add_argument("--seed", type=non_negative_int, default=0, help="episode seed")
+    p.add_argument("--seed", type=int_range(0, 2**63 - 1), default=0, help="episode seed")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.set_defaults(func=_compare)
 
 
 def _compare(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from controllers.registry import CONTROLLERS, NMPC_NAMES
-    from corridor_env.evaluation import PolicySpec, evaluate
+    from corridor_env.evaluation import SUITE_NAMES, PolicySpec, cases_of, evaluate
     from corridor_env.report import write_comparison
 
-    scenarios = args.scenario or list(COMPARE_DEFAULT_SCENARIOS)
-    _check_scenarios(parser, scenarios, "--scenario")
+    names_given = args.scenarios or list(COMPARE_DEFAULT_SCENARIOS)
+    scenarios: list[Any] = []
+    for name in _check_scenarios(parser, names_given, "--scenarios"):
+        scenarios += cases_of(name, args.n_samples) if name in SUITE_NAMES else [name]
+    seen: set[str] = set()
+    unique, again = [], []
+    for item in scenarios:  # a scenario also in a suite given beside it runs once
+        key = getattr(item, "name", item)
+        if key in seen:
+            again.append(key)
+        else:
+            seen.add(key)
+            unique.append(item)
+    if again:
+        logger.info("--scenarios: %s in a suite given beside it; run once", ", ".join(again))
     rl = _rl_names(parser, args.rl)
     available = list(CONTROLLERS) + list(rl)
-    names = args.controllers or available
-    bad = [c for c in names if c not in available]
-    if bad:
-        parser.error(f"--controllers: unknown controller(s) {bad}; available: {available}")
+    names = _controller_list(parser, args.controllers, available, extra=list(rl))
     out = _out_dir(parser, args.out)
     policies: dict[str, Any] = {}
     for name in names:
         if name in rl:
             policies[name] = PolicySpec(rl[name])
-        elif name in NMPC_NAMES and args.nmpc_solver:
-            policies[name] = PolicySpec(name, overrides={"solver": args.nmpc_solver})
+        elif name in NMPC_NAMES and args.solver:
+            policies[name] = PolicySpec(name, overrides={"solver": args.solver})
         else:
             policies[name] = name
-    result = evaluate(_resolve(parser, policies), scenarios, n_jobs=args.n_jobs, seed=args.seed,
+    result = evaluate(_resolve(parser, policies), unique, n_jobs=args.n_jobs, seed=args.seed,
                       n_samples=args.n_samples)
     command = "corridor-nmpc compare " + " ".join(args.argv)
     result.meta["command"] = command
@@ -291,24 +340,40 @@ def _backend_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> 
 
 def _run_on_backend(parser: argparse.ArgumentParser, backend_name: str, address: str | None,
                     n_jobs: int, work: Callable[[], Any]) -> Any:
-    """``work()`` on the joblib backend; a missing extra or an unreachable cluster is a usage error."""
+    """``work()`` on the joblib backend; an unreachable cluster is a usage error (a missing extra is
+    one before, :func:`_check_backend`)."""
     from corridor_env.sweep import ClusterUnreachableError, backend
 
+    _check_backend(parser, backend_name)
     flag = {"dask": "--scheduler", "ray": "--address"}.get(backend_name, "--backend")
     try:
         with backend(backend_name, address, None if n_jobs == -1 else n_jobs):
             return work()
-    except ImportError as exc:
-        parser.error(f"--backend {backend_name}: {exc}")
     except ClusterUnreachableError as exc:
         parser.error(f"{flag} {address}: {exc}")
+
+
+def _check_backend(parser: argparse.ArgumentParser, backend_name: str) -> None:
+    """A usage error naming --backend and the extra to install when its engine is missing."""
+    from corridor_env.extras import MissingExtraError
+    from corridor_env.sweep import check_backend
+
+    try:
+        check_backend(backend_name)
+    except MissingExtraError as exc:
+        parser.error(f"--backend {backend_name}: {exc}")
 
 
 def _replot(parser: argparse.ArgumentParser, path: Path, write: Callable[..., Any]) -> int:
     """``--replot``: rewrite the tables and plots of a saved document (``path``) beside it."""
     if not path.is_file():
         parser.error(f"--replot: {path} does not exist")
-    write(json.loads(path.read_text()), path.parent, tables_only=True)
+    _out_dir(parser, path.parent)
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        parser.error(f"--replot: {path} cannot be read ({exc})")
+    write(doc, path.parent, tables_only=True)
     return 0
 
 
@@ -324,29 +389,42 @@ def _robustness(args: argparse.Namespace, parser: argparse.ArgumentParser) -> in
         if not args.models.is_dir():
             parser.error(f"--models {args.models}: no such directory")
         rl = _model_dirs(args.models)
+        if not rl:
+            parser.error(f"--models {args.models}: holds no model directory (a directory with model.zip "
+                         "or an rl-zoo3 run directly under it)")
     else:
         rl = {n: n for n in registered("rl")}
     nmpc = list(registered("nmpc"))
     known = nmpc + list(registered("kanayama")) + list(rl)
     known += [n + DC_SUFFIX for n in nmpc]  # dead-time compensated, on the delay axis
     backend_name, address = _backend_args(parser, args)
+    _check_backend(parser, backend_name)
     if args.quick:
         default = ["nmpc_improved", "nmpc_footprint", "kanayama"]
     else:
         default = (nmpc + [f"nmpc_{v}{DC_SUFFIX}" for v in ("improved", "improved_footprint")]
                    + ["kanayama"] + list(rl))
-    names = args.controllers or default
-    bad = [c for c in names if c not in known]
-    if bad:
-        where = f" in {args.models}" if args.models is not None else ""
-        parser.error(f"--controllers: unknown controller(s) {bad}; known{where}: {known}")
-    if args.checkpoint is not None and args.checkpoint.exists() and not args.checkpoint.is_dir():
-        parser.error(f"--checkpoint: {args.checkpoint} is not a directory")
+    if args.models is not None and args.controllers is None:
+        logger.info("--models: %s", ", ".join(rl))
     n_ic = args.n_ic or (3 if args.quick else 50)
     n_samples = args.n_samples or (40 if args.quick else None)
     conds = conditions(args.quick, args.axes)
     if not conds:
         parser.error(f"--axes: no condition on axes {args.axes}")
+    has_delay = any(c.axis == "delay" for c in conds)
+    if args.controllers is None and not has_delay:
+        dropped = [n for n in default if n.endswith(DC_SUFFIX)]
+        default = [n for n in default if not n.endswith(DC_SUFFIX)]
+        if dropped:
+            logger.info("not run: %s (the delay axis only, not in --axes)", ", ".join(dropped))
+    where = f" (known in --models {args.models})" if args.models is not None else ""
+    names = _controller_list(parser, args.controllers, known, flag="--controllers" + where)
+    idle = [n for n in names if n.endswith(DC_SUFFIX)] if not has_delay else []
+    if idle:
+        parser.error(f"--controllers: {', '.join(idle)} run on the delay axis only, which --axes "
+                     f"{' '.join(args.axes)} leaves out")
+    if args.checkpoint is not None:
+        _out_dir(parser, args.checkpoint, "--checkpoint")
     out = _out_dir(parser, args.out)
     policies = {n: rl[n] if n in rl else n for n in names}
     seeds = list(range(n_ic))
@@ -429,7 +507,7 @@ def _add_rl_report(sub: Any) -> None:
                    help="models directory to export into (default: the shipped models directory)")
     p.add_argument("--readme", type=Path, default=None, help="README whose generated RL block is rewritten")
     p.add_argument("--budget", default="", help="the declared training budget, quoted in the report")
-    p.add_argument("--n-jobs", type=positive_int, default=2, help="parallel workers")
+    p.add_argument("--n-jobs", type=worker_count, default=2, help="parallel workers (-1: all cores)")
     p.set_defaults(func=_rl_report)
 
 
@@ -439,8 +517,9 @@ def _rl_report(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
 
     if not args.campaign.is_dir():
         parser.error(f"campaign: {str(args.campaign)!r} is not a directory")
-    if args.readme is not None and not args.readme.is_file():
-        parser.error(f"--readme: {str(args.readme)!r} is not a file")
+    if args.readme is not None:
+        writable_file(parser, args.readme, "--readme")
+    _out_dir(parser, args.models or models_dir(), "--models")
     out = _out_dir(parser, args.out)
     build(args.campaign, out, args.models or models_dir(), args.n_jobs, args.readme, budget=args.budget)
     return 0
@@ -474,16 +553,123 @@ def _add_train(sub: Any) -> None:
     p.set_defaults(func=_train)
 
 
+class _QuietParser(argparse.ArgumentParser):
+    """A parser whose errors raise :class:`ValueError` instead of printing and exiting."""
+
+    def error(self, message: str) -> Any:
+        raise ValueError(message)
+
+
+def _zoo_options() -> argparse.ArgumentParser:
+    """The options of ``train`` the project checks before handing everything to rl-zoo3 (their
+    spellings as the zoo's parser has them)."""
+    p = _QuietParser(add_help=False, allow_abbrev=False)
+    p.add_argument("--algo", default="ppo")
+    p.add_argument("--env", default=TRAIN_DEFAULT_ENV)
+    p.add_argument("--gym-packages", nargs="+", default=["corridor_env"])
+    p.add_argument("-conf", "--conf-file", "--conf", dest="conf_file", default=None)
+    p.add_argument("--vec-env", default="dummy")
+    p.add_argument("-f", "--log-folder", dest="log_folder", default="logs")
+    p.add_argument("-tb", "--tensorboard-log", dest="tensorboard_log", default="")
+    p.add_argument("--track", action="store_true")
+    p.add_argument("-i", "--trained-agent", dest="trained_agent", default="")
+    for flag in ("--hyperparams", "--env-kwargs", "--eval-env-kwargs"):
+        p.add_argument(flag, nargs="+", default=None)
+    p.add_argument("-params", dest="hyperparams", nargs="+", default=None)
+    return p
+
+
+def _check_train(parser: argparse.ArgumentParser, rest: list[str]) -> None:
+    """The usage errors of ``train`` (rl-zoo3's own parser checks the rest): the ``rl`` extra, the
+    env id, the algorithm and its hyperparameter file, the vec env, the log folder, the optional
+    packages some flags need and the zoo's ``KEY:VALUE`` lists."""
+    import ast
+    import importlib
+
+    import gymnasium as gym
+
+    require_extra(parser, "", "rl_zoo3", "rl", "RL training")
+    from corridor_env.env_ids import ENV_ID
+    from corridor_env.params import did_you_mean
+    from corridor_nmpc.training import BATCHED_VEC_ENV, hyperparams_dir
+
+    try:
+        opts, _ = _zoo_options().parse_known_args(rest)
+    except ValueError:  # a flag without its value: the zoo's parser says so
+        return
+    for module in opts.gym_packages:
+        try:
+            importlib.import_module(module)
+        except ImportError as exc:
+            parser.error(f"--gym-packages {module}: cannot be imported ({exc})")
+    registered = sorted(gym.envs.registry)
+    if opts.env not in registered:
+        parser.error(f"--env {opts.env}: not a registered env id{did_you_mean(opts.env, registered)} (the "
+                     f"project's: {TRAIN_DEFAULT_ENV}, {ENV_ID}; --gym-packages MODULE registers others)")
+    from rl_zoo3.utils import ALGOS
+
+    algos = sorted({*ALGOS, "ppo_lagrangian"})
+    if opts.algo not in algos:
+        parser.error(f"--algo {opts.algo}: not one of {algos}{did_you_mean(opts.algo, algos)}")
+    if opts.conf_file is None:
+        shipped = sorted(f.stem for f in hyperparams_dir().glob("*.yml"))
+        if opts.algo not in shipped:
+            parser.error(f"--algo {opts.algo}: no shipped hyperparameters (shipped: {', '.join(shipped)}); "
+                         "give --conf-file")
+        conf = hyperparams_dir() / f"{opts.algo}.yml"
+    else:
+        conf = Path(opts.conf_file)
+    if conf.suffix in (".yml", ".yaml"):
+        import yaml
+
+        try:
+            entries = yaml.safe_load(conf.read_text())
+        except (OSError, yaml.YAMLError) as exc:
+            parser.error(f"--conf-file {conf}: cannot be read ({exc})")
+        if not isinstance(entries, dict) or opts.env not in entries:
+            keys = sorted(entries) if isinstance(entries, dict) else []
+            parser.error(f"--conf-file {conf}: no hyperparameters for --env {opts.env} (its entries: "
+                         f"{', '.join(map(str, keys)) or 'none'})")
+    vec_envs = ("dummy", "subproc", BATCHED_VEC_ENV)
+    if opts.vec_env not in vec_envs:
+        parser.error(f"--vec-env {opts.vec_env}: not one of {vec_envs}")
+    if opts.vec_env == BATCHED_VEC_ENV and opts.env not in (TRAIN_DEFAULT_ENV, ENV_ID):
+        parser.error(f"--vec-env {BATCHED_VEC_ENV}: only for the project's envs ({TRAIN_DEFAULT_ENV}, "
+                     f"{ENV_ID}), not --env {opts.env}")
+    _out_dir(parser, Path(opts.log_folder), "--log-folder")
+    if opts.tensorboard_log:
+        require_extra(parser, "--tensorboard-log", "tensorboard", None, "logging to TensorBoard")
+        _out_dir(parser, Path(opts.tensorboard_log), "--tensorboard-log")
+    if opts.track:
+        require_extra(parser, "--track", "wandb", None, "tracking with Weights & Biases")
+    agent = opts.trained_agent
+    if agent and not (agent.endswith(".zip") and Path(agent).is_file()):
+        parser.error(f"--trained-agent {opts.trained_agent}: not a model .zip file")
+    for flag, items in (("--hyperparams", opts.hyperparams), ("--env-kwargs", opts.env_kwargs),
+                        ("--eval-env-kwargs", opts.eval_env_kwargs)):
+        for item in items or ():
+            key, sep, value = item.partition(":")
+            try:
+                ast.parse(value, mode="eval")
+                ok = bool(key and sep and value)
+            except SyntaxError:
+                ok = False
+            if not ok:
+                parser.error(f"{flag} {item}: must be KEY:VALUE with a Python literal or expression as the "
+                             "value (e.g. n_envs:8)")
+
+
 def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     rest = list(args.rest)
     if {"-h", "--help"} & set(rest):
         sys.stdout.write(_TRAIN_HELP)
         sys.stdout.flush()
-    try:
-        from corridor_nmpc.training import main as train_main
-    except ImportError as exc:
-        parser.error(f"train: {exc}")
-    if not {"--env", "-env"} & set(rest):
+        require_extra(parser, "", "rl_zoo3", "rl", "RL training (and the list of rl-zoo3's options)")
+    else:
+        _check_train(parser, rest)
+    from corridor_nmpc.training import main as train_main
+
+    if not any(a == "--env" or a.startswith("--env=") for a in rest):
         rest += ["--env", TRAIN_DEFAULT_ENV]
     return int(train_main(rest))
 
@@ -517,27 +703,48 @@ def _bench(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     which, rest = rest[0], rest[1:]
     if which not in _BENCHES:
         parser.error(f"bench: invalid choice {which!r} (which benchmark: choose from {', '.join(_BENCHES)})")
+    if which == "rl":
+        require_extra(parser, "", "rl_zoo3", "rl", "bench rl (the shipped hyperparameters)")
     module = importlib.import_module(_BENCHES[which][0])
     return int(module.main(rest))
 
 
 def _add_list(sub: Any) -> None:
-    p = sub.add_parser("list", formatter_class=_Formatter, help="list controllers, scenarios and suites",
+    p = sub.add_parser("list", formatter_class=_Formatter,
+                       help="list controllers, scenarios, suites and the optional extras",
                        description="The registered controllers (name, family, what it is), the scenarios "
-                       "and multi-IC studies, and the suites.")
+                       "and multi-IC studies, the suites (evaluate's and compare --scenarios'), and the "
+                       "optional extras with whether each is installed.")
     p.set_defaults(func=_list)
+
+
+def _installed(module: str) -> bool:
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):  # a module set to None in sys.modules, a broken parent
+        return False
 
 
 def _list(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from controllers.registry import REGISTRY
-    from corridor_env.evaluation import SUITES
+    from corridor_env.evaluation import SUITE_DESCRIPTIONS
+    from corridor_env.extras import EXTRAS, install_hint
     from corridor_env.scenarios import MULTI_IC_STUDIES, SCENARIOS
 
     width = max(len(n) for n in REGISTRY)
-    lines = ["controllers:"] + [f"  {n:{width}s}  {e.family:8s}  {e.description}"
+    fam = max(len(e.family) for e in REGISTRY.values())
+    lines = ["controllers:"] + [f"  {n:{width}s}  {e.family:{fam}s}  {e.description}"
                                 for n, e in REGISTRY.items()]
-    lines += ["scenarios:   " + " ".join(list(SCENARIOS) + list(MULTI_IC_STUDIES)),
-              "suites:      " + " ".join(f"{k} ({', '.join(v)})" for k, v in SUITES.items())]
+    lines += ["scenarios:", "  " + " ".join(SCENARIOS),
+              "multi-IC studies:", "  " + " ".join(MULTI_IC_STUDIES),
+              "suites:"] + [f"  {k:8s}  {v}" for k, v in SUITE_DESCRIPTIONS.items()]
+    lines += ["extras:"]
+    for name, (modules, what) in EXTRAS.items():
+        state = ("installed" if all(_installed(m) for m in modules)
+                 else f"not installed: {install_hint(name)}")
+        lines.append(f"  {name:8s}  {what}; {state}")
     sys.stdout.write("\n".join(lines) + "\n")
     return 0
 

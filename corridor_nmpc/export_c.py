@@ -28,6 +28,9 @@ from typing import Any
 
 import numpy as np
 
+from corridor_env.params import MAX_HORIZON as ENV_MAX_HORIZON
+from corridor_env.params import check_integer
+
 logger = logging.getLogger(__name__)
 
 #: Version of the layout in ``nmpc_layout.h`` and of the recorded episode (bump when the vectors'
@@ -134,6 +137,22 @@ def _record_episode(policy: Any, env: Any, steps: int, seed: int) -> list[tuple[
     return events
 
 
+#: The NMPC horizon of an export unless given (the paper's N_p) and its range: at least two steps
+#: (the first two are fixed by the measured state, docs/formulation.md §4); at most the env's
+#: largest preview (generation time and code size grow with it).
+DEFAULT_HORIZON = 20
+MIN_HORIZON = 2
+MAX_HORIZON = ENV_MAX_HORIZON
+
+
+def max_steps(scenario: str) -> int:
+    """Most steps an episode of ``scenario`` has (its samples minus the initial one): the longest
+    recording ``export`` can make."""
+    from corridor_env.scenarios import get_scenario
+
+    return get_scenario(scenario).n_samples - 1
+
+
 def not_exported(variant: str) -> str | None:
     """Why ``variant`` is not exported (its record's multiple shooting: the C, the layout header
     and the example loop are the single-shooting DAQP form), or None."""
@@ -157,13 +176,18 @@ def export(variant: str, out: str | Path, solver: str = "sqp", scenario: str = "
     from corridor_env._version import __version__
 
     out = Path(out)
-    env = gym.make("CorridorTracking-v0", scenario=scenario)
-    kw: dict[str, Any] = {"compiled": False}
-    if horizon is not None:
-        kw["horizon"] = horizon
     message = not_exported(variant)
     if message is not None:
         raise ValueError(f"variant: {message}")
+    check_integer("horizon", DEFAULT_HORIZON if horizon is None else horizon, MIN_HORIZON, MAX_HORIZON,
+                  unit="steps")
+    check_integer("steps", steps, 1, max_steps(scenario), unit=f"steps (the episode of {scenario})")
+    # the env previews at least the NMPC's horizon (the controller's window of the reference)
+    env = gym.make("CorridorTracking-v0", scenario=scenario,
+                   horizon=max(DEFAULT_HORIZON, horizon or DEFAULT_HORIZON))
+    kw: dict[str, Any] = {"compiled": False}
+    if horizon is not None:
+        kw["horizon"] = horizon
     policy = NMPCPolicy.from_env(env, variant=variant, solver=solver, **kw)
     prob = policy.problem
     events = _record_episode(policy, env, steps, seed)
@@ -209,7 +233,7 @@ def add_export_command(sub: Any) -> None:
     from controllers.modes import MODES
     from controllers.variants import VARIANTS
     from corridor_env.scenarios import SCENARIOS
-    from corridor_nmpc.argtypes import positive_int
+    from corridor_nmpc.argtypes import int_range, positive_int
 
     p = sub.add_parser("export-c", help="write a self-contained C solver of one NMPC variant",
                        description=__doc__.replace("``", ""),
@@ -232,25 +256,42 @@ def add_export_command(sub: Any) -> None:
                    help="solver mode (the compiled ones; rti: with the preparation/feedback split)")
     p.add_argument("--scenario", default="recovery_line", choices=tuple(SCENARIOS),
                    help="scenario of the default parameters and of the recorded episode")
-    p.add_argument("--horizon", type=positive_int, default=None, help="prediction horizon N")
-    p.add_argument("--steps", type=positive_int, default=200, help="steps of the recorded episode")
+    p.add_argument("--horizon", type=int_range(MIN_HORIZON, MAX_HORIZON), default=None,
+                   help=f"prediction horizon N, {MIN_HORIZON} to {MAX_HORIZON} (default: {DEFAULT_HORIZON}, "
+                   "the paper's; generation time and code size grow with N)")
+    p.add_argument("--steps", type=positive_int, default=200,
+                   help="steps of the recorded episode (default: 200; at most the steps of the "
+                   "scenario's episode: " + ", ".join(f"{k} {max_steps(k)}" for k in SCENARIOS) + ")")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser | None = None) -> int:
-    """``export-c``: usage errors for an output path under a file or a variant that is not
-    exported (multiple shooting); writes the directory."""
+    """``export-c``: usage errors, before any work, for a variant that is not exported (multiple
+    shooting), an output directory that cannot be written, more steps than the scenario's episode
+    has and a horizon out of range; writes the directory."""
     message = not_exported(args.variant)
     if message is not None:
         if parser is not None:
             parser.error(f"--variant: {message}")
         raise ValueError(f"variant: {message}")
+    from corridor_env.params import writable_dir_problem
+
     out = Path(args.out)
-    for parent in (out, *out.parents):
-        if parent.exists() and not parent.is_dir():
-            if parser is not None:
-                parser.error(f"--out: {parent} is a file")
-            raise ValueError(f"out: {parent} is a file")
+    problems = {"--out": writable_dir_problem(out)}
+    most = max_steps(args.scenario)
+    if args.steps > most:
+        problems["--steps"] = (f"at most {most} on --scenario {args.scenario} (its episode has {most + 1} "
+                               f"samples), got {args.steps}")
+    horizon = DEFAULT_HORIZON if args.horizon is None else args.horizon
+    if not MIN_HORIZON <= horizon <= MAX_HORIZON:
+        problems["--horizon"] = f"must be between {MIN_HORIZON} and {MAX_HORIZON}, got {horizon}"
+    for flag, problem in problems.items():
+        if problem is None:
+            continue
+        text = f"{out}: {problem}" if flag == "--out" else problem
+        if parser is not None:
+            parser.error(f"{flag} {text}")
+        raise ValueError(f"{flag.lstrip('-')} {text}")
     export(args.variant, out, args.solver, args.scenario, args.horizon, args.steps)
     sys.stdout.write(f"wrote {out} (make -C {out} test)\n")
     return 0

@@ -1,6 +1,7 @@
 """corridor-nmpc: bad arguments exit with status 2 and name the flag, before any work starts."""
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -37,7 +38,7 @@ def usage_error(argv, flag, tmp_path, capsys):
     (["reproduce", "--solver", "bogus"], "--solver"),
     (["reproduce", "--jobs", "x"], "--jobs"),
     (["robustness", "--out", "{tmp}/o", "--models", "{tmp}/missing"], "--models"),
-    (["robustness", "--out", "{tmp}/o", "--models", "{tmp}", "--controllers", "rl_ppo"], "--controllers"),
+    (["robustness", "--out", "{tmp}/o", "--models", "{tmp}", "--controllers", "rl_ppo"], "--models"),
     (["robustness", "--out", "{tmp}/o", "--axes", "nope"], "--axes"),
     (["robustness", "--out", "{tmp}/o", "--n-ic", "0"], "--n-ic"),
     (["robustness", "--out", "{tmp}/file"], "--out"),
@@ -169,8 +170,11 @@ def test_train_defaults_to_the_training_env(monkeypatch):
     argv = seen["argv"]
     assert argv[argv.index("--env") + 1] == "CorridorTrackingRandom-v0"
     seen.clear()
-    main(["train", "--env", "CorridorTracking-v0"])
+    main(["train", "--env", "CorridorTrackingRandom-v0"])
     assert seen["argv"].count("--env") == 1
+    seen.clear()
+    main(["train", "--env=CorridorTrackingRandom-v0"])  # the zoo's = form is the user's --env too
+    assert "--env" not in seen["argv"]
 
 
 def test_bench_help_and_bench_env_run(capsys):
@@ -193,3 +197,209 @@ def test_delay_replot_rewrites_the_tables(tmp_path):
     (tmp_path / "delay.md").unlink()
     assert main(["delay", "--out", str(tmp_path), "--replot"]) == 0
     assert "| improved | 0 | 0 | 10.0" in (tmp_path / "delay.md").read_text()
+
+
+# ---------------------------------------------------------------------------- optional extras
+def _no_module(monkeypatch, *names):
+    """Simulate an install without ``names`` (``import name`` raises ModuleNotFoundError)."""
+    for name in names:
+        monkeypatch.setitem(sys.modules, name, None)
+
+
+@pytest.mark.parametrize("argv", [["train", "--help"], ["train", "--algo", "ppo"], ["bench", "rl"]])
+def test_a_path_without_the_rl_extra_names_the_extra(argv, monkeypatch, capsys):
+    _no_module(monkeypatch, "rl_zoo3")
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    captured = capsys.readouterr()
+    assert 'pip install "corridor-nmpc[rl]"' in captured.err and "Traceback" not in captured.err
+    assert captured.err.strip().splitlines()[-1].startswith("corridor-nmpc ")  # argparse's one line
+    if "--help" in argv:  # the project's part of the help is still shown
+        assert "CorridorTrackingRandom-v0" in captured.out
+
+
+@pytest.mark.parametrize("argv", [
+    ["robustness", "--quick", "--backend", "dask", "--out", "{tmp}/o"],
+    ["robustness", "--quick", "--backend", "ray", "--out", "{tmp}/o"],
+    ["delay", "--backend", "dask", "--out", "{tmp}/o"],
+])
+def test_a_cluster_backend_without_the_cluster_extra_names_the_extra(argv, tmp_path, monkeypatch, capsys):
+    _no_module(monkeypatch, "distributed", "ray")
+    usage_error(argv, '--backend', tmp_path, capsys)
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_extra_is_named_in_the_message(monkeypatch, tmp_path, capsys):
+    _no_module(monkeypatch, "distributed")
+    with pytest.raises(SystemExit):
+        main(["robustness", "--quick", "--backend", "dask", "--out", str(tmp_path / "o")])
+    assert 'pip install "corridor-nmpc[cluster]"' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, flag", [
+    (["train", "--env", "NoSuchEnv-v0"], "--env NoSuchEnv-v0"),
+    (["train", "--env", "CorridorTrackingRandom-v1"], "did you mean 'CorridorTrackingRandom-v0'"),
+    (["train", "--algo", "nope"], "--algo nope"),
+    (["train", "--algo", "a2c"], "--conf-file"),
+    (["train", "--conf-file", "{tmp}/missing.yml"], "--conf-file"),
+    (["train", "--env", "CorridorTracking-v0"], "no hyperparameters for --env CorridorTracking-v0"),
+    (["train", "--vec-env", "nope"], "--vec-env"),
+    (["train", "-f", "{tmp}/file"], "--log-folder"),
+    (["train", "--hyperparams", "n_envs"], "--hyperparams n_envs"),
+    (["train", "--gym-packages", "no_such_package_here"], "--gym-packages"),
+    (["train", "-i", "{tmp}/file"], "--trained-agent"),
+])
+def test_train_bad_values_are_usage_errors_naming_the_flag(argv, flag, tmp_path, capsys, monkeypatch):
+    pytest.importorskip("rl_zoo3")
+    from corridor_nmpc import training
+
+    monkeypatch.setattr(training, "main", lambda argv: pytest.fail("the zoo ran"))
+    usage_error(argv, flag, tmp_path, capsys)
+
+
+def test_train_flags_needing_optional_packages_say_what_to_install(monkeypatch, tmp_path, capsys):
+    pytest.importorskip("rl_zoo3")
+    _no_module(monkeypatch, "tensorboard", "wandb")
+    usage_error(["train", "-tb", "{tmp}/tb"], "pip install tensorboard", tmp_path, capsys)
+    usage_error(["train", "--track"], "pip install wandb", tmp_path, capsys)
+
+
+# ---------------------------------------------------------------------------- suites, list
+def test_list_shows_every_suite_and_the_extras(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    from corridor_env.evaluation import SUITE_NAMES
+
+    assert "heldout" in SUITE_NAMES
+    suites = out[out.index("suites:"):out.index("extras:")]
+    for name in SUITE_NAMES:
+        assert f"  {name} " in suites
+    assert "rl " in out[out.index("extras:"):] and "cluster" in out and "video" in out
+
+
+@pytest.mark.parametrize("name, suggestion", [("papr", "paper"), ("heldou", "heldout"),
+                                              ("recovery_lin", "recovery_line")])
+def test_an_unknown_scenario_lists_the_suites_with_a_suggestion(name, suggestion, tmp_path, capsys):
+    usage_error(["compare", "--scenarios", name, "--out", "{tmp}/o"], f"did you mean {suggestion!r}",
+                tmp_path, capsys)
+    usage_error(["compare", "--scenarios", name, "--out", "{tmp}/o"], "paper, aisles, heldout",
+                tmp_path, capsys)
+
+
+def test_help_texts_name_the_suites(capsys):
+    with pytest.raises(SystemExit):
+        main(["compare", "--help"])
+    assert "heldout" in capsys.readouterr().out
+
+
+# ---------------------------------------------------------------------------- export-c
+@pytest.mark.parametrize("argv, flag", [
+    (["--horizon", "1"], "--horizon"),
+    (["--horizon", "1001"], "--horizon"),
+    (["--steps", "100000"], "--steps"),
+    (["--steps", "300", "--scenario", "lane_change"], "--steps"),
+    (["--variant", "improved_footprint"], "--variant"),
+])
+def test_export_c_out_of_range_values_are_usage_errors_before_any_work(argv, flag, tmp_path, capsys):
+    args = ["export-c", "--variant", "improved", "--out", "{tmp}/o", *argv]
+    usage_error(args, flag, tmp_path, capsys)
+    assert not (tmp_path / "o").exists()
+
+
+def test_export_c_states_its_limits_and_offers_only_what_it_exports(capsys):
+    with pytest.raises(SystemExit):
+        main(["export-c", "--help"])
+    out = capsys.readouterr().out
+    usage = out[:out.index("--out")]
+    assert "improved_footprint" not in usage
+    assert "{standard,hard,soft_fixed,soft_no_adaptive,improved}" in usage
+    assert "2 to 1000" in out and "recovery_line 630" in out and "lane_change 220" in out
+
+
+def test_export_c_takes_a_horizon_beyond_the_default_preview(tmp_path):
+    out = tmp_path / "exp"
+    assert main(["export-c", "--variant", "standard", "--horizon", "25", "--steps", "2",
+                 "--out", str(out)]) == 0
+    assert "#define NMPC_HORIZON 25" in (out / "nmpc_layout.h").read_text()
+
+
+# ---------------------------------------------------------------------------- unwritable outputs
+def _unwritable(tmp_path):
+    """Directories nobody can write to: /proc (even root), and a read-only one for other users."""
+    dirs = [Path("/proc")]
+    if os.geteuid() != 0:
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o555)
+        dirs.append(ro)
+    return dirs
+
+
+@pytest.mark.parametrize("flag, argv", [
+    ("--checkpoint", ["robustness", "--quick", "--axes", "speed", "--controllers", "kanayama",
+                      "--out", "{tmp}/o", "--checkpoint", "{dir}"]),
+    ("--out", ["robustness", "--quick", "--axes", "speed", "--controllers", "kanayama", "--out", "{dir}/o"]),
+    ("--out", ["compare", "--scenarios", "recovery_line", "--out", "{dir}/o"]),
+    ("--out", ["reproduce", "--out", "{dir}"]),
+    ("--out", ["export-c", "--variant", "standard", "--out", "{dir}/x"]),
+    ("--log-folder", ["train", "-f", "{dir}/logs"]),
+])
+def test_an_unwritable_output_or_checkpoint_is_a_usage_error_before_any_work(flag, argv, tmp_path, capsys):
+    if argv[0] == "train":
+        pytest.importorskip("rl_zoo3")
+    for d in _unwritable(tmp_path):
+        usage_error([a.replace("{dir}", str(d)) for a in argv], flag, tmp_path, capsys)
+        assert not (tmp_path / "o").exists()
+
+
+def test_a_library_checkpoint_that_cannot_be_written_is_a_value_error():
+    from corridor_env.evaluation import evaluate
+
+    with pytest.raises(ValueError, match="checkpoint"):
+        evaluate({"zero": lambda env: None}, ["recovery_line"], checkpoint="/proc/ckpt", keep_series=False,
+                 progress=False)
+
+
+# ---------------------------------------------------------------------------- robustness: nothing dropped
+def test_a_delay_only_controller_outside_the_delay_axis_is_a_usage_error(tmp_path, capsys):
+    usage_error(["robustness", "--quick", "--axes", "speed", "--controllers", "nmpc_improved_dc",
+                 "--out", "{tmp}/o"], "delay axis", tmp_path, capsys)
+
+
+# ---------------------------------------------------------------------------- deprecated spellings
+@pytest.mark.parametrize("command, old, new, value, dest, expected", [
+    ("reproduce", "--jobs", "--n-jobs", "3", "n_jobs", 3),
+    ("compare", "--nmpc-solver", "--solver", "ipopt", "solver", "ipopt"),
+    ("compare", "--scenario", "--scenarios", "recovery_line", "scenarios", ["recovery_line"]),
+])
+def test_old_flag_spellings_still_work_and_warn_once(command, old, new, value, dest, expected, capsys):
+    from corridor_nmpc.argtypes import reset_deprecation_warnings
+
+    reset_deprecation_warnings()
+    tail = ["--out", "x"] if command == "compare" else []
+    parser = build_parser()
+    a = parser.parse_args([command, new, value, *tail])
+    assert capsys.readouterr().err == ""
+    b = parser.parse_args([command, old, value, *tail])
+    assert getattr(a, dest) == getattr(b, dest) == expected
+    err = capsys.readouterr().err
+    assert err.count("deprecated") == 1 and f"use {new}" in err and "0.4.0" in err
+    parser.parse_args([command, old, value, *tail])
+    assert "deprecated" not in capsys.readouterr().err  # once per process
+    sub = next(x for x in parser._actions if x.__class__.__name__ == "_SubParsersAction").choices[command]
+    assert not re.search(rf"{old}(?![\w-])", sub.format_help())  # the help shows the new spelling only
+
+
+def test_every_subcommand_spells_workers_and_the_nmpc_solver_alike():
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    for name, p in sub.choices.items():
+        flags = {o for a in p._actions if a.help != "==SUPPRESS==" for o in a.option_strings}
+        assert not {"--jobs", "--nmpc-solver"} & flags, (name, flags)
+        if name != "export-c":  # one scenario there; a list everywhere else
+            assert "--scenario" not in flags, (name, flags)
+        if name in ("reproduce", "compare", "robustness", "delay", "rl-report"):
+            assert "--n-jobs" in flags, name
+        if name in ("reproduce", "compare"):
+            assert "--solver" in flags, name

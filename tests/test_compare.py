@@ -65,3 +65,23 @@ def test_rl_and_nmpc_envs_share_the_initial_state(rl_dir):
     a, b = result.records("recovery_circle", "rl")[0], result.records("recovery_circle", "ktl")[0]
     assert a.initial[0] == pytest.approx(b.initial[0])
     assert a.initial[0] == pytest.approx(0.10, abs=1e-4)  # chord vs tangent heading
+
+
+def test_an_rl_model_given_with_rl_is_run_beside_the_named_controllers(rl_dir, tmp_path, caplog):
+    out = tmp_path / "cmp"
+    with caplog.at_level("INFO", logger="corridor_nmpc"):
+        assert main(["compare", "--rl", str(rl_dir), "--controllers", "kanayama_tl", "--scenarios",
+                     "recovery_line", "--n-samples", "5", "--n-jobs", "1", "--out", str(out)]) == 0
+    table = json.loads((out / "tables.json").read_text())["recovery_line"]
+    assert list(table) == ["kanayama_tl", "rl_tiny"]  # the model's row is there
+    assert "rl_tiny" in caplog.text  # and said
+
+
+def test_compare_takes_a_suite_and_runs_each_case_once(tmp_path, caplog):
+    out = tmp_path / "suite"
+    assert main(["compare", "--scenarios", "aisles", "s_curve", "--controllers", "kanayama_tl", "kanayama_tl",
+                 "--n-samples", "4", "--n-jobs", "1", "--out", str(out)]) == 0
+    data = json.loads((out / "tables.json").read_text())
+    assert list(data) == ["s_curve", "aisle_turn", "lane_change"]
+    assert list(data["s_curve"]) == ["kanayama_tl"]
+    assert "more than once" in caplog.text

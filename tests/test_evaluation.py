@@ -296,3 +296,40 @@ def test_a_checkpointed_evaluation_resumes_with_the_same_numbers(tmp_path):
     assert json.loads(files[0].read_text()) != []
     with pytest.raises(ValueError, match="keep_series"):
         evaluate(policies, cases, progress=False, checkpoint=ckpt)
+
+
+@pytest.mark.parametrize("suite, suggestion", [("papr", "paper"), ("heldou", "heldout"),
+                                               (["recovery_line", "multi_ic_lin"], "multi_ic_line")])
+def test_an_unknown_suite_lists_the_suites_and_suggests_one(suite, suggestion):
+    with pytest.raises(ValueError) as exc:
+        cases_of(suite)
+    text = str(exc.value)
+    assert "suite (paper, aisles, heldout)" in text and "recovery_line" in text and "multi_ic_circle" in text
+    assert f"did you mean {suggestion!r}" in text
+
+
+def test_a_suite_in_a_list_stands_for_its_cases():
+    assert [c.name for c in cases_of(["aisles", "recovery_line"])] == [*AISLE_TABLES, "recovery_line"]
+    with pytest.raises(ValueError, match="duplicate"):
+        cases_of(["aisles", "s_curve"])
+
+
+def test_only_names_labels_of_policies_and_idle_cases_are_said(caplog):
+    from controllers import KanayamaPolicy
+
+    with pytest.raises(ValueError, match=r"only: label\(s\) \['nope'\]"):
+        evaluate({"k": KanayamaPolicy.from_env}, ["recovery_line"], only={"recovery_line": ["nope"]},
+                 progress=False)
+    with caplog.at_level("WARNING", logger="corridor_env.evaluation"):
+        result = evaluate({"k": KanayamaPolicy.from_env, "k2": KanayamaPolicy.from_env},
+                          ["recovery_line", "nominal_line"], n_samples=4, progress=False,
+                          only={"recovery_line": ["k"], "nominal_line": ["k"]})
+    assert "'k2'" in caplog.text and "run on no case" in caplog.text
+    assert result.records("recovery_line", "k2") == []
+
+
+def test_a_mistyped_choice_suggests_the_closest():
+    with pytest.raises(ValueError, match="did you mean 'recovery_line'"):
+        gym.make("CorridorTracking-v0", scenario="recovery_lin")
+    with pytest.raises(ValueError, match="did you mean 'robot'"):
+        gym.make("CorridorTracking-v0", obs_frame="robt")

@@ -22,7 +22,7 @@ def test_short_study_writes_the_schema(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # works from any directory
     out = tmp_path / "paper"
     code = main(["reproduce", "--out", str(out), "--only", "recovery_line", "multi_ic_circle",
-                 "--n-samples", "25", "--jobs", "2"])
+                 "--n-samples", "25", "--n-jobs", "2"])
     assert code == 0
     tables = json.loads((out / "tables.json").read_text())
     assert list(tables) == ["recovery_line", "multi_ic_circle"]

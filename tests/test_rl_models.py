@@ -143,3 +143,47 @@ def test_terminal_reward_tail_is_not_clipped_by_the_shipped_normalisation():
         # the early-termination step carries the discounted tail, far beyond 10 per step
         assert raw < -100.0
         assert float(r[0]) == pytest.approx(-10.0 if clipped else raw, rel=1e-5)
+
+
+def test_a_shape_error_names_the_call_that_works():
+    name = shipped_models()[0]
+    env = gym.make("CorridorTracking-v0")
+    obs, _ = env.reset(seed=0)
+    own = RLPolicy.load(name)
+    if own.obs_dim == obs.shape[0]:
+        pytest.skip("this model is trained on the default layout")
+    with pytest.raises(ValueError, match=r"RLPolicy\.from_env\(env, name_or_dir\)") as exc:
+        own.predict(obs)
+    assert "a global-frame observation with horizon 20" in str(exc.value)  # what was passed
+    adapted = RLPolicy.from_env(env, name)
+    other, _ = gym.make("CorridorTracking-v0", horizon=25).reset(seed=0)
+    with pytest.raises(ValueError, match=r"policy\.adapt_to\(env\)") as exc:
+        adapted.predict(other)
+    assert "make_env()" in str(exc.value)
+
+
+def test_make_env_after_from_env_gives_an_env_the_policy_acts_on():
+    from corridor_env.runner import run_episode
+
+    name = shipped_models()[0]
+    adapted = RLPolicy.from_env(gym.make("CorridorTracking-v0"), name)
+    env = adapted.make_env("recovery_circle", n_samples=30)
+    a = run_episode(env, adapted, seed=3).log.action
+    b = run_episode(RLPolicy.load(name).make_env("recovery_circle", n_samples=30), RLPolicy.load(name),
+                    seed=3).log.action
+    np.testing.assert_array_equal(a, b)  # the model's own layout, as the unadapted policy sees it
+    obs, _ = gym.make("CorridorTracking-v0").reset(seed=0)
+    assert adapted.predict(obs)[0].shape == (2,)  # and still the env it was adapted to
+
+
+def test_every_controller_shape_error_names_a_from_env():
+    from controllers import KanayamaPolicy, NMPCPolicy
+
+    env = gym.make("CorridorTracking-v0")
+    wrong, _ = gym.make("CorridorTracking-v0", horizon=25).reset(seed=0)
+    nmpc = NMPCPolicy.from_env(env, variant="standard", compiled=False)
+    for policy, call in ((KanayamaPolicy.from_env(env), "KanayamaPolicy.from_env(env)"),
+                         (nmpc, "NMPCPolicy.from_env")):
+        with pytest.raises(ValueError) as exc:
+            policy.predict(wrong)
+        assert call in str(exc.value) and "horizon 25" in str(exc.value)

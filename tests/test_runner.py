@@ -109,3 +109,71 @@ def test_terminated_episode_is_logged():
     assert res.log.terminated
     assert res.log.t.shape == (2,) and res.log.action.shape == (1, 2)
     assert res.metrics["viol_pct"] == 100.0 and res.metrics["recovery_s"] is None
+
+
+# ---------------------------------------------------------------- the predict contract
+class _Bare:
+    """Returns the action alone, not (action, state)."""
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return np.zeros(2, np.float32)
+
+
+class _NoKeywords:
+    def predict(self, observation):
+        return np.zeros(2), None
+
+
+class _ThreeTorques:
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return np.zeros(3), state
+
+
+class _NotNumbers:
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return "left", state
+
+
+@pytest.mark.parametrize("policy, expected", [
+    (_Bare(), ["_Bare.predict must return (action, state)", "ndarray of shape (2,)", "return action, state"]),
+    (_NoKeywords(), ["_NoKeywords.predict(observation)", "stable-baselines3's arguments", "state"]),
+    (_ThreeTorques(), ["an action of ndarray of shape (3,)", "must be 2 numbers, shape (2,)"]),
+    (_NotNumbers(), ["an action of str", "must be 2 numbers"]),
+    (object(), ["has no predict method"]),
+])
+def test_a_contract_violation_says_what_was_expected_and_what_came_back(policy, expected):
+    from corridor_env.runner import PREDICT_CONTRACT, PolicyContractError
+
+    env = gym.make("CorridorTracking-v0", scenario="recovery_line", n_samples=5)
+    with pytest.raises(PolicyContractError) as exc:
+        run_episode(env, policy, seed=0)
+    text = str(exc.value)
+    assert PREDICT_CONTRACT in text
+    for part in expected:
+        assert part in text, text
+    assert isinstance(exc.value, ValueError) and isinstance(exc.value, TypeError)
+
+
+def test_evaluate_names_the_label_the_step_and_the_contract():
+    from corridor_env.evaluation import PolicyError, evaluate
+
+    with pytest.raises(PolicyError) as exc:
+        evaluate({"mine": lambda env: _Bare()}, ["recovery_line"], n_samples=5, progress=False)
+    text = str(exc.value)
+    assert "policy 'mine'" in text and "broke the contract at step 0" in text and "(action, state)" in text
+    with pytest.raises(PolicyError, match="its factory returned a policy that breaks the contract"):
+        evaluate({"mine": lambda env: _NoKeywords()}, ["recovery_line"], n_samples=5, progress=False)
+
+
+def test_a_one_env_batch_action_and_a_list_pair_are_within_the_contract():
+    class Batch:
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            return np.zeros((1, 2)), state
+
+    class ListPair:
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            return [np.zeros(2), state]
+
+    env = gym.make("CorridorTracking-v0", scenario="recovery_line", n_samples=4)
+    for policy in (Batch(), ListPair()):
+        assert run_episode(env, policy, seed=0).log.action.shape == (3, 2)
