@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 #: The release that removes the deprecated spellings of this one (CHANGELOG.md).
-ALIAS_REMOVAL = "0.4.0"
+ALIAS_REMOVAL = "1.1.0"
 #: Deprecated spellings already warned about in this process (each warns once).
 _warned: set[str] = set()
 

@@ -384,7 +384,7 @@ def test_old_flag_spellings_still_work_and_warn_once(command, old, new, value, d
     b = parser.parse_args([command, old, value, *tail])
     assert getattr(a, dest) == getattr(b, dest) == expected
     err = capsys.readouterr().err
-    assert err.count("deprecated") == 1 and f"use {new}" in err and "0.4.0" in err
+    assert err.count("deprecated") == 1 and f"use {new}" in err and "1.1.0" in err
     parser.parse_args([command, old, value, *tail])
     assert "deprecated" not in capsys.readouterr().err  # once per process
     sub = next(x for x in parser._actions if x.__class__.__name__ == "_SubParsersAction").choices[command]
