@@ -254,7 +254,7 @@ def cache_key(prob: Any, nlp: dict[str, Any], extra: str = "") -> str:
     if generated:
         hot += f"; threads {codegen.thread_signature()}"
     for part in (str(CACHE_FORMAT), ca.__version__, platform.machine(), platform.system(),
-                 s.solver.c_compiler, " ".join(flags), repr(solver), hot, s.shooting,
+                 s.solver.resolved_compiler, " ".join(flags), repr(solver), hot, s.shooting,
                  repr(sorted(solver.casadi_options(s.shooting).items())), hessian,
                  graph.serialize(), bounds.serialize(), prob.lateral.serialize(), extra):
         h.update(part.encode())
@@ -266,7 +266,7 @@ def daqp_library(prob: Any, root: Path) -> Path:
     """The project's DAQP as one shared library in the cache ``root``, built once (under its
     lock) and built again when it is missing or damaged (its manifest check); every generated
     solver of the cache links it."""
-    cc = prob.settings.solver.c_compiler
+    cc = prob.settings.solver.resolved_compiler
     lib = root / codegen.daqp_library_name(cc)
 
     def build(target: Path) -> list[Path]:
@@ -286,7 +286,7 @@ def generated_step(prob: Any, nlp: dict[str, Any]) -> tuple[GeneratedStep, Path,
     stem = f"nmpc_{s.solver.name}_gen_{cache_key(prob, nlp)}"
     path = root / f"{stem}{codegen.LIB_SUFFIX}"
     daqp_lib = None  # what the solver links: checked (and built) before the solver is loaded
-    if s.solver.daqp == "project" and s.solver.qp_solver(s.shooting) == "daqp":
+    if s.solver.daqp == "project" and s.solver.resolve_qp_solver(s.shooting) == "daqp":
         daqp_lib = daqp_library(prob, root)
 
     def build(target: Path) -> list[Path]:
@@ -310,7 +310,7 @@ def _build_library(prob: Any, path: Path, checked: ca.Function, daqp_lib: Path |
     with build_directory(path.parent) as tmp:
         src = codegen.generate_source(checked, tmp, hot_start=s.solver.hot_start)
         tmp_lib = tmp / path.name
-        codegen.compile_library(src, tmp_lib, s.solver.c_compiler, daqp=s.solver.daqp,
+        codegen.compile_library(src, tmp_lib, s.solver.resolved_compiler, daqp=s.solver.daqp,
                                 daqp_library=daqp_lib)
         os.replace(tmp_lib, path)
     seconds = time.perf_counter() - t0
@@ -326,7 +326,7 @@ def _build_library(prob: Any, path: Path, checked: ca.Function, daqp_lib: Path |
 def jit_options(prob: Any, directory: Path) -> dict[str, Any]:
     """CasADi JIT options: shell compiler, the shared libraries kept in the artifact's own
     directory and linked from the saved function (nothing is written when it is loaded)."""
-    cc = prob.settings.solver.c_compiler
+    cc = prob.settings.solver.resolved_compiler
     return {"jit": True, "compiler": "shell", "jit_serialize": "link",
             "jit_options": {"compiler": cc, "linker": cc, "flags": list(JIT_FLAGS),
                             "verbose": False, "cleanup": False,

@@ -72,7 +72,7 @@ class Formulation:
 
     def __init__(self, settings: NMPCSettings, fixed_rows: bool = False) -> None:
         self.settings = s = settings
-        self.N = s.horizon
+        self.N = s.prediction_horizon
         self.n_p = STATE_DIM + (self.N + 1) * ROW
         self.theta_sym = ca.SX.sym("theta", len(THETA))
         self.theta = _read_only(scenario_parameters(s))
@@ -182,7 +182,7 @@ class Formulation:
         s, p, N, ref, X0 = self.settings, self.settings.params, self.N, self.ref, self.X0
         self.headings = headings = [
             chord_heading(ref[i + 1][0] - ref[i][0], ref[i + 1][1] - ref[i][1], ca.atan2)
-            if s.corridor_heading == "chord" else ref[i][2] for i in range(N)]
+            if s.heading_reference == "chord" else ref[i][2] for i in range(N)]
 
         def lat(i: int, Xi: list[Any]) -> Any:
             return lateral_error(Xi[0] - ref[i][0], Xi[1] - ref[i][1], headings[i], ca.cos, ca.sin)

@@ -130,7 +130,7 @@ class SQPMode(SolverMode):
     chain = ("solve", "sqp_iterations", "ipopt_retry")
 
     def casadi_options(self, options: Any, shooting: str) -> dict[str, Any]:
-        qpsol = options.qp_solver(shooting)
+        qpsol = options.resolve_qp_solver(shooting)
         if qpsol == "qrqp":
             qp_opts: dict[str, Any] = {"print_iter": False, "print_header": False,
                                        "print_info": False, "error_on_fail": False,
@@ -220,8 +220,8 @@ class IPOPTMode(SolverMode):
             # The paper warm-starts every controller: primal and dual initial point.
             "warm_start_init_point": "yes",
         }
-        if math.isfinite(options.budget_s):
-            ipopt["max_wall_time"] = options.budget_s  # deployment only: wall time, as the deadline
+        if math.isfinite(options.deadline):
+            ipopt["max_wall_time"] = options.deadline  # deployment only: wall time, as the deadline
         return {**self.common_options(), "ipopt": ipopt}
 
     def judge(self, prob: Any, P: np.ndarray, w: np.ndarray, lam_w: np.ndarray, lam_g: np.ndarray,

@@ -131,7 +131,7 @@ class NLPProblem:
         self.settings = s = settings
         self.fixed_rows = bool(fixed_rows)
         self.soft = s.soft  # slack variables S_i in w (read per solve)
-        self.N = s.horizon
+        self.N = s.prediction_horizon
         with BUILD_LOCK:  # CasADi's symbolic construction is not thread-safe
             self.formulation = f = Formulation(s, fixed_rows)
             self.n_p, self.n_w, self.n_g = f.n_p, f.n_w, f.n_g
@@ -320,7 +320,7 @@ class NLPProblem:
             self._rti_split(nlp, J, g, w)
             return
         if s.solver.compiled and mode.compilable:
-            cc = s.solver.c_compiler
+            cc = s.solver.resolved_compiler
             size = self.code_size(J, g, w)
             if size > JIT_MAX_INSTRUCTIONS:
                 logger.info("NMPC: the %s NLP's derivatives have %d operations (> %d: its solver "
@@ -355,9 +355,9 @@ class NLPProblem:
             if size > JIT_MAX_INSTRUCTIONS:
                 logger.info("NMPC: the %s NLP's derivatives have %d operations (> %d): uncompiled",
                             s.name, size, JIT_MAX_INSTRUCTIONS)
-            elif shutil.which(s.solver.c_compiler) is None or not codegen.supported():
+            elif shutil.which(s.solver.resolved_compiler) is None or not codegen.supported():
                 logger.warning("NMPC: C compiler %r not found, using uncompiled NLP functions",
-                               s.solver.c_compiler)
+                               s.solver.resolved_compiler)
             else:
                 try:
                     root = check_cache_dir()

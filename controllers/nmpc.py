@@ -26,7 +26,7 @@ real-time iteration (one full SQP step per sample from the shifted previous solu
 Evaluation is deterministic: without a deployment deadline (the default) every budget is an
 iteration limit, so the same seed gives bitwise the same closed loop on a quiet or a loaded
 machine. Deployment deadline (opt-in): ``deadline_s`` seconds of WALL time counted from the call
-of ``predict`` (``realtime=True`` takes the variant record's, 0.4 T_s = 20 ms for most variants).
+of ``predict`` (``deadline_s="variant"`` takes the variant record's, 0.4 T_s = 20 ms for most variants).
 sqpmethod is bounded by its iteration limit (it has no time limit), a stepped SQP (below) also
 stops its iterations once the deadline has passed; with a deadline the IPOPT
 retry runs under ``max_wall_time = 0.75 * deadline_s`` and only starts while that much of the
@@ -87,12 +87,13 @@ Failure handling (never an exception, NaN or out-of-bounds action mid-episode), 
   reference feed-forward torque tau_ref,0 (``"feedforward"``), clipped to the torque bounds. A
   non-finite observation gives zero torque (``"zero"``).
 
-Dead-time compensation (``input_delay=d``, beyond the paper; 0 by default): a command sent at
-step k acts at k + d (the plant's ``input_delay`` effect). The policy keeps, per env index, the d
+Dead-time compensation (``compensated_delay=d``, beyond the paper; 0 by default): a command sent
+at step k acts at k + d (the plant's ``input_delay`` effect, which the controller is told, it does
+not read it off the env). The policy keeps, per env index, the d
 torques it sent and the plant has not applied yet (:meth:`NMPCPolicy.pending_inputs`; zeros after
 ``reset``/``episode_start``, as the plant's delay buffer), predicts X_{k+d} through them with the
 nominal model [1.19] (``corridor_env.dynamics.step``), and solves from it against the reference
-rows d .. d + N_p of the preview (so the env's preview horizon must be >= N_p + d).
+rows d .. d + N_p of the preview (so the env's preview ``horizon`` must be >= N_p + d).
 
 Runtime parameters: the weights, penalty constants, d_safe and torque bounds are parameters of
 the compiled NLP (``controllers.nlp.THETA_NAMES``), so every scenario and both parameter sets use
@@ -133,11 +134,12 @@ from controllers.base import unbatch as finish
 from controllers.estimator import DisturbanceEstimator, EstimatorSettings
 from controllers.modes import IPOPTMode, Result, get_mode
 from controllers.nlp import ROW, GeneratedStep, NLPProblem, StepCall
-from controllers.nmpc_settings import NMPCSettings, settings_from_env
+from controllers.nmpc_settings import NMPCSettings, renamed_overrides, settings_from_env
 from controllers.rti import RTIState, RTIStep
 from controllers.solvers import RETRY_SHARE, SolverOptions
 from controllers.status import Status
 from controllers.variants import Fallback, Variant
+from corridor_env.deprecation import register, warn_renamed
 from corridor_env.dynamics import ACTION_DIM, STATE_DIM, step
 from corridor_env.observation import decode_global, obs_size
 from corridor_env.params import is_integer
@@ -148,12 +150,17 @@ logger = logging.getLogger(__name__)
 
 
 
-def check_input_delay(value: Any) -> int:
+def check_compensated_delay(value: Any) -> int:
     """A validated dead time in samples: a non-negative integer (numpy integers accepted, bools
-    rejected); ValueError naming ``input_delay`` otherwise."""
+    rejected); ValueError naming ``compensated_delay`` otherwise."""
     if not is_integer(value) or value < 0:
-        raise ValueError(f"input_delay must be a non-negative integer (samples) or 'env', got {value!r}")
+        raise ValueError(f"compensated_delay must be a non-negative integer (samples) or 'env', "
+                         f"got {value!r}")
     return int(value)
+
+
+register("NMPCPolicy.from_env", "input_delay", "compensated_delay")
+register("NMPCPolicy", "input_delay", "compensated_delay")
 
 
 class _Role(str, enum.Enum):
@@ -243,17 +250,23 @@ class NMPCPolicy:
     """
 
     def __init__(self, settings: NMPCSettings, obs_horizon: int | None = None,
-                 input_delay: int = 0) -> None:
+                 compensated_delay: int = 0, *, input_delay: int | None = None) -> None:
+        if input_delay is not None:  # deprecated name
+            warn_renamed("NMPCPolicy", "input_delay", "compensated_delay")
+            if compensated_delay:
+                raise ValueError("give compensated_delay or its deprecated alias input_delay, not both")
+            compensated_delay = input_delay
         self.settings = settings
-        self.input_delay = d = check_input_delay(input_delay)
-        self.obs_horizon = settings.horizon + d if obs_horizon is None else int(obs_horizon)
-        if self.obs_horizon < settings.horizon + d:
+        self.compensated_delay = d = check_compensated_delay(compensated_delay)
+        self.obs_horizon = settings.prediction_horizon + d if obs_horizon is None else int(obs_horizon)
+        if self.obs_horizon < settings.prediction_horizon + d:
             if d:
-                raise ValueError(f"input_delay={d} needs a preview of horizon + input_delay = "
-                                 f"{settings.horizon + d} rows after the current one, obs_horizon is "
-                                 f"{self.obs_horizon} (make the env with horizon={settings.horizon + d})")
-            raise ValueError(f"obs_horizon ({self.obs_horizon}) must be >= the NMPC horizon "
-                             f"({settings.horizon})")
+                raise ValueError(f"compensated_delay={d} needs a preview of prediction_horizon + "
+                                 f"compensated_delay = {settings.prediction_horizon + d} rows after the "
+                                 f"current one, obs_horizon is {self.obs_horizon} (make the env with "
+                                 f"horizon={settings.prediction_horizon + d})")
+            raise ValueError(f"obs_horizon ({self.obs_horizon}) must be >= the prediction horizon "
+                             f"({settings.prediction_horizon})")
         # one thread at a time per policy (its warm starts and buffers are its own; other
         # policies, in other threads, run in parallel: see the class doc)
         self._lock = threading.RLock()
@@ -280,13 +293,13 @@ class NMPCPolicy:
         self._pending_preparation: dict[int, tuple[Any, ...]] = {}
         self._P = np.zeros(self.problem.n_p)
         self._limit = settings.params.torque_limit
-        self._budget = settings.solver.budget_s  # deployment deadline (wall s), inf in evaluation
+        self._budget = settings.solver.deadline  # deployment deadline (wall s), inf in evaluation
         self._d_safe = settings.params.d_safe
         self._t_start = time.perf_counter()  # wall clock at the call of predict / solve_global
         # qrqp takes the multipliers it is warm-started with as its initial working set: IPOPT's
         # interior multipliers of inactive constraints are cleared before they warm-start it
         # (NLPProblem.complementary_multipliers)
-        self._clear_inactive = mode.local and settings.solver.qp_solver(settings.shooting) == "qrqp"
+        self._clear_inactive = mode.local and settings.solver.resolve_qp_solver(settings.shooting) == "qrqp"
         # companion problems of the fallback chain, built now so that no step pays for them
         if mode.local:
             for companion in self._companions():
@@ -295,54 +308,74 @@ class NMPCPolicy:
 
     @classmethod
     def from_env(cls, env: Any, variant: str | Variant = "improved", solver: str = "sqp",
-                 input_delay: int | str = 0, offset_free: bool = False,
+                 compensated_delay: int | str = 0, offset_free: bool = False,
                  estimator: Any = None, **overrides: Any) -> NMPCPolicy:
-        """Controller for ``env`` (its model parameters, horizon, paper parameter set).
+        """Controller for ``env`` (its model parameters, preview horizon, paper parameter set).
 
-        ``input_delay``: the dead time to compensate, in samples (module doc). 0 by default: the
-        paper's controllers assume none, and a real controller is told its delay, it does not read
-        it off the plant. ``"env"`` takes the env's fixed ``input_delay`` plant effect (ValueError
-        if the env draws it from a range). With a delay d the NMPC horizon defaults to the env's
-        preview horizon minus d: make the env with ``horizon=20 + d`` to keep the paper's
-        N_p = 20; an explicit ``horizon`` needs ``horizon + d <= `` the env's.
+        ``compensated_delay``: the dead time to compensate, in samples (module doc). 0 by default:
+        the paper's controllers assume none, and a real controller is told its delay, it does not
+        read it off the plant. ``"env"`` takes the env's fixed ``input_delay`` plant effect
+        (ValueError if the env draws it from a range). With a delay d the prediction horizon
+        defaults to the env's preview ``horizon`` minus d: make the env with ``horizon=20 + d`` to
+        keep the paper's N_p = 20; an explicit ``prediction_horizon`` needs
+        ``prediction_horizon + d <=`` the env's ``horizon``.
 
-        Overrides: ``horizon`` (<= the env's), ``Q``, ``R``, ``Q_T``, ``rho_base``, ``gamma``,
-        ``lambda_lin`` (soft variants), ``shooting``, ``max_iter``, ``tol``, ``qpsol``,
-        ``convexify``, ``compiled`` (alias ``jit``), ``compiler``, ``generate``, ``hot_start``,
-        ``daqp``, ``deadline_s``, ``termination``, ``realtime``.
+        Overrides: ``prediction_horizon`` (<= the env's ``horizon``), ``Q``, ``R``, ``Q_T``,
+        ``rho_base``, ``gamma``, ``lambda_lin`` (soft variants), ``shooting``, ``max_iter``,
+        ``tol``, ``qp_solver``, ``convexify``, ``compiled``, ``compiler``, ``generate``,
+        ``hot_start``, ``daqp``, ``deadline_s`` (seconds, or ``"variant"`` for the variant's
+        deployment deadline), ``termination``, ``preparation``. The names of 0.3
+        (``input_delay``, ``horizon``, ``qpsol``, ``jit``, ``realtime``) still work, with a
+        :class:`~corridor_env.deprecation.CorridorDeprecationWarning`.
         """
         base = env.unwrapped
         if getattr(base, "obs_frame", None) != "global":
             raise ValueError(f"obs_frame must be 'global' for NMPCPolicy, got "
                              f"{getattr(base, 'obs_frame', None)!r}")
-        if isinstance(input_delay, str):
-            if input_delay != "env":
-                raise ValueError(f"input_delay must be a non-negative integer or 'env', got {input_delay!r}")
+        if "input_delay" in overrides:  # deprecated name
+            warn_renamed("NMPCPolicy.from_env", "input_delay", "compensated_delay")
+            if compensated_delay != 0:
+                raise ValueError("give compensated_delay or its deprecated alias input_delay, not both")
+            compensated_delay = overrides.pop("input_delay")
+        overrides = renamed_overrides(overrides)
+        if isinstance(compensated_delay, str):
+            if compensated_delay != "env":
+                raise ValueError(f"compensated_delay must be a non-negative integer or 'env', got "
+                                 f"{compensated_delay!r}")
             env_delay = base.plant_effects.input_delay
             if isinstance(env_delay, tuple):
-                raise ValueError(f"input_delay='env' needs a fixed delay, but the env draws it from "
-                                 f"{env_delay}; pass the delay to compensate as an integer")
-            input_delay = env_delay
-        d = check_input_delay(input_delay)
+                raise ValueError(f"compensated_delay='env' needs the env's fixed input_delay, but the "
+                                 f"env draws it from {env_delay}; pass the delay to compensate as an "
+                                 f"integer")
+            compensated_delay = env_delay
+        d = check_compensated_delay(compensated_delay)
         if d:
-            if "horizon" not in overrides:
+            if "prediction_horizon" not in overrides:
                 if base.horizon - d < 2:
-                    raise ValueError(f"input_delay={d} leaves an NMPC horizon of {base.horizon - d} in "
-                                     f"the env's preview of {base.horizon} rows; make the env with "
-                                     f"horizon={20 + d}")
-                overrides["horizon"] = base.horizon - d
-            elif is_integer(overrides["horizon"]) and overrides["horizon"] + d > base.horizon:
-                raise ValueError(f"input_delay={d} with horizon={overrides['horizon']} needs the env's "
-                                 f"preview horizon >= {overrides['horizon'] + d}, got {base.horizon}")
+                    raise ValueError(f"compensated_delay={d} leaves a prediction horizon of "
+                                     f"{base.horizon - d} in the env's preview of {base.horizon} rows; "
+                                     f"make the env with horizon={20 + d}")
+                overrides["prediction_horizon"] = base.horizon - d
+            elif (is_integer(overrides["prediction_horizon"])
+                  and overrides["prediction_horizon"] + d > base.horizon):
+                raise ValueError(f"compensated_delay={d} with prediction_horizon="
+                                 f"{overrides['prediction_horizon']} needs the env's preview horizon >= "
+                                 f"{overrides['prediction_horizon'] + d}, got {base.horizon}")
         if not isinstance(offset_free, bool):
             raise ValueError(f"offset_free must be True or False, got {offset_free!r}")
         if offset_free:
             return OffsetFreeNMPCPolicy(settings_from_env(env, variant, solver, **overrides),
-                                        obs_horizon=base.horizon, input_delay=d, estimator=estimator)
+                                        obs_horizon=base.horizon, compensated_delay=d, estimator=estimator)
         if estimator is not None:
             raise ValueError("estimator: estimator settings apply to offset_free=True only")
         return cls(settings_from_env(env, variant, solver, **overrides), obs_horizon=base.horizon,
-                   input_delay=d)
+                   compensated_delay=d)
+
+    @property
+    def input_delay(self) -> int:
+        """Deprecated: :attr:`compensated_delay`."""
+        warn_renamed("NMPCPolicy", "input_delay", "compensated_delay")
+        return self.compensated_delay
 
     @property
     def variant(self) -> str:
@@ -394,7 +427,8 @@ class NMPCPolicy:
             a0, a1 = float(tau[0]) / self._limit, float(tau[1]) / self._limit
             actions[i, 0] = min(max(a0, -1.0), 1.0)
             actions[i, 1] = min(max(a1, -1.0), 1.0)
-            if self.input_delay:  # the torque the env applies d samples from now (as the env computes it)
+            # the torque the env applies d samples from now (as the env computes it)
+            if self.compensated_delay:
                 q = self._pending_inputs(i)
                 q[:-1] = q[1:]
                 q[-1, 0] = float(actions[i, 0]) * self._limit
@@ -414,7 +448,7 @@ class NMPCPolicy:
     def _solve_global(self, state: np.ndarray, ref_states: np.ndarray, ref_torques: np.ndarray,
                       index: int) -> tuple[np.ndarray, PolicyInfo]:
         self._t_start = time.perf_counter()
-        N = self.settings.horizon
+        N = self.settings.prediction_horizon
         P = np.empty(self.problem.n_p)
         P[:STATE_DIM] = state
         rows = P[STATE_DIM:].reshape(N + 1, ROW)
@@ -428,7 +462,7 @@ class NMPCPolicy:
         fallback, or the shifted previous plan; None if that step applied the feed-forward or
         zero torque (or before the first step)."""
         w = self._solutions.get(index)
-        N = self.settings.horizon
+        N = self.settings.prediction_horizon
         return None if w is None else w[:ACTION_DIM * N].reshape(N, ACTION_DIM).copy()
 
     def last_solution(self, index: int = 0) -> np.ndarray | None:
@@ -449,7 +483,7 @@ class NMPCPolicy:
                 prob.set_torque_bounds(*self._torque_bounds)
 
     def pending_inputs(self, index: int = 0) -> np.ndarray:
-        """The ``input_delay`` torques (N·m, shape (d, 2), oldest first) sent to env ``index`` and
+        """The ``compensated_delay`` torques (N·m, shape (d, 2), oldest first) sent to env ``index`` and
         not applied yet; the plant applies row 0 at the next step. Zeros after a reset (the
         plant's delay buffer starts with zero torque)."""
         return self._pending_inputs(index).copy()
@@ -458,7 +492,7 @@ class NMPCPolicy:
     def _pending_inputs(self, index: int) -> np.ndarray:
         q = self._pending.get(index)
         if q is None:
-            q = self._pending[index] = np.zeros((self.input_delay, ACTION_DIM))
+            q = self._pending[index] = np.zeros((self.compensated_delay, ACTION_DIM))
         return q
 
     def _act(self, obs: np.ndarray, index: int) -> tuple[np.ndarray, PolicyInfo]:
@@ -466,8 +500,8 @@ class NMPCPolicy:
         with theta added to their dtheta (see the module doc), then the solve. With an input
         delay d: X_0 = the state predicted through the d pending inputs (in the same frame,
         position relative to the robot), the preview rows d .. d + N_p moved to that position."""
-        d = self.input_delay
-        theta, v, omega, rows = decode_global(obs, self.settings.horizon + 1 + d)
+        d = self.compensated_delay
+        theta, v, omega, rows = decode_global(obs, self.settings.prediction_horizon + 1 + d)
         P = self._P
         P[0] = 0.0
         P[1] = 0.0
@@ -520,7 +554,7 @@ class NMPCPolicy:
                               fallback_penalty=None)
             main = s.solver
             if not get_mode(companion.solver).local:  # IPOPT: cold starts and retries
-                budget = RETRY_SHARE * main.budget_s if companion.time_limited else math.inf
+                budget = RETRY_SHARE * main.deadline if companion.time_limited else math.inf
                 s = s.replace(solver=SolverOptions(
                     name="ipopt", compiled=main.compiled, compiler=main.compiler,
                     deadline_s=budget if math.isfinite(budget) else None))
@@ -587,7 +621,7 @@ class NMPCPolicy:
         model's state after ``tau`` (the model's input, N m), the reference rows moved one
         sample on (the last one extrapolated along the last two), positions relative to the
         predicted one, the heading wrapped as the observation wraps it."""
-        N = self.settings.horizon
+        N = self.settings.prediction_horizon
         X1 = step(P[:STATE_DIM], tau, self.settings.params)
         rows = P[STATE_DIM:].reshape(N + 1, ROW)
         out = np.empty_like(P)
@@ -958,11 +992,13 @@ class OffsetFreeNMPCPolicy(NMPCPolicy):
     (``settings.params``: nominal mass, inertia and torque limit).
     """
 
-    def __init__(self, settings: NMPCSettings, obs_horizon: int | None = None, input_delay: int = 0,
-                 estimator: EstimatorSettings | Mapping[str, Any] | None = None) -> None:
+    def __init__(self, settings: NMPCSettings, obs_horizon: int | None = None, compensated_delay: int = 0,
+                 estimator: EstimatorSettings | Mapping[str, Any] | None = None, *,
+                 input_delay: int | None = None) -> None:
         self.estimator = DisturbanceEstimator(settings.params, estimator)
         self._last: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # per index: (torque, shift)
-        super().__init__(settings, obs_horizon=obs_horizon, input_delay=input_delay)
+        super().__init__(settings, obs_horizon=obs_horizon, compensated_delay=compensated_delay,
+                         input_delay=input_delay)
 
     def reset(self, index: int | None = None) -> None:
         """Forget the warm start, the pending inputs and the disturbance estimate of one env
@@ -987,7 +1023,7 @@ class OffsetFreeNMPCPolicy(NMPCPolicy):
             self.estimator.predict(index, *last)
         d_hat = self.estimator.update(index, measured)
         # the torque the wheels get from the controller over this sample
-        head = self._pending_inputs(index)[0].copy() if self.input_delay else None
+        head = self._pending_inputs(index)[0].copy() if self.compensated_delay else None
         self.torque_offset = d_hat
         try:
             tau, info = super()._act(obs, index)

@@ -7,22 +7,33 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from controllers.solvers import SHOOTING, SolverOptions
-from controllers.variants import VARIANTS, Variant, get_variant
+from controllers.variants import VARIANT_NAMES, Variant, get_variant
 from corridor_env.costs import CostWeights, ParameterSet, SlackPenalty
+from corridor_env.deprecation import module_aliases, register, warn_renamed
 from corridor_env.geometry import HEADING_REFERENCES
 from corridor_env.params import RobotParams, is_integer
 
 #: Keyword overrides accepted by :func:`settings_from_env` / ``NMPCPolicy.from_env``.
-OVERRIDES = ("horizon", "Q", "R", "Q_T", "rho_base", "gamma", "lambda_lin", "shooting",
-             "max_iter", "tol", "qpsol", "convexify", "compiled", "jit", "compiler", "generate", "hot_start",
-             "daqp", "deadline_s", "termination", "preparation", "realtime")
-#: Overrides that go to :class:`~controllers.solvers.SolverOptions` (``jit`` is an alias of
-#: ``compiled``).
-_SOLVER_FIELDS = ("max_iter", "tol", "qpsol", "convexify", "compiled", "compiler", "generate", "hot_start",
+OVERRIDES = ("prediction_horizon", "Q", "R", "Q_T", "rho_base", "gamma", "lambda_lin", "shooting",
+             "max_iter", "tol", "qp_solver", "convexify", "compiled", "compiler", "generate", "hot_start",
+             "daqp", "deadline_s", "termination", "preparation")
+#: Deprecated override names (removed in corridor_env.deprecation.REMOVAL) and their new names;
+#: ``realtime=True`` is ``deadline_s="variant"``.
+DEPRECATED_OVERRIDES = {"horizon": "prediction_horizon", "qpsol": "qp_solver", "jit": "compiled",
+                        "realtime": "deadline_s"}
+#: Overrides that go to :class:`~controllers.solvers.SolverOptions`.
+_SOLVER_FIELDS = ("max_iter", "tol", "qp_solver", "convexify", "compiled", "compiler", "generate",
+                  "hot_start",
                   "daqp", "deadline_s", "termination", "preparation")
 _PENALTY_FIELDS = ("rho_base", "gamma", "lambda_lin")
-#: Every variant's name (the records are :data:`controllers.variants.VARIANTS`).
-ALL_VARIANTS: tuple[str, ...] = tuple(VARIANTS)
+#: How the new name of a deprecated override reads (``realtime=True`` is a value of the new one).
+_NEW_SPELLING = {**DEPRECATED_OVERRIDES, "realtime": 'deadline_s="variant"'}
+for _old, _new in _NEW_SPELLING.items():
+    register("NMPCPolicy.from_env", _old, _new)
+register("NMPCSettings", "horizon", "prediction_horizon")
+register("NMPCSettings", "corridor_heading", "heading_reference")
+__getattr__ = module_aliases(__name__, {"ALL_VARIANTS": ("controllers.variants.VARIANT_NAMES",
+                                                         lambda: VARIANT_NAMES)})
 
 
 @dataclass(frozen=True)
@@ -35,7 +46,8 @@ class NMPCSettings:
         params: the prediction model's robot parameters (the env's own).
         weights: Q, R, Q_T of the cost [2.3].
         penalty: slack penalty [2.11-2.13] of a variant with slacks, ``None`` otherwise.
-        horizon: N_p.
+        prediction_horizon: the NMPC's prediction horizon N_p (the env's ``horizon`` is its
+            preview; the policy needs ``prediction_horizon`` <= it).
         solver: solver name and options. ``deadline_s`` is a deployment setting (opt-in, wall
             clock from the call of ``predict``); without it every budget is an iteration limit,
             so that evaluations do not depend on the machine's load. Its ``termination`` None is
@@ -45,7 +57,7 @@ class NMPCSettings:
             too, the model as equality constraints; sparse QPs, suits qrqp). Both are NLPs of the
             same optimal-control problem; None (the default): the variant record's
             (:attr:`~controllers.variants.Variant.shooting`).
-        corridor_heading: ``"chord"`` [2.6] (heading of reference samples i -> i+1) or
+        heading_reference: ``"chord"`` [2.6] (heading of reference samples i -> i+1) or
             ``"tangent"`` (the reference heading theta_ref,i) for the corridor's e_lat,i.
         fallback_penalty: penalty of the variant's fallback problem
             (:attr:`~controllers.variants.Variant.fallback_variant`, the hard variant's improved
@@ -57,10 +69,10 @@ class NMPCSettings:
     params: RobotParams
     weights: CostWeights
     penalty: SlackPenalty | None
-    horizon: int = 20
+    prediction_horizon: int = 20
     solver: SolverOptions = field(default_factory=SolverOptions)
     shooting: str | None = None
-    corridor_heading: str = "chord"
+    heading_reference: str = "chord"
     fallback_penalty: SlackPenalty | None = None
     parameter_set: str = "simulation"
 
@@ -78,18 +90,30 @@ class NMPCSettings:
                              f"variant {self.variant.name!r} got penalty={self.penalty!r}")
         if self.penalty is not None and not isinstance(self.penalty, SlackPenalty):
             raise ValueError(f"penalty must be a SlackPenalty or None, got {self.penalty!r}")
-        if not is_integer(self.horizon) or self.horizon < 2:
-            raise ValueError(f"horizon must be an integer >= 2, got {self.horizon!r}")
+        if not is_integer(self.prediction_horizon) or self.prediction_horizon < 2:
+            raise ValueError(f"prediction_horizon must be an integer >= 2, got {self.prediction_horizon!r}")
         if self.shooting not in SHOOTING:
             raise ValueError(f"shooting must be one of {SHOOTING}, got {self.shooting!r}")
-        if self.corridor_heading not in HEADING_REFERENCES:
-            raise ValueError(f"corridor_heading must be one of {HEADING_REFERENCES}, "
-                             f"got {self.corridor_heading!r}")
+        if self.heading_reference not in HEADING_REFERENCES:
+            raise ValueError(f"heading_reference must be one of {HEADING_REFERENCES}, "
+                             f"got {self.heading_reference!r}")
 
     @property
     def name(self) -> str:
         """The variant's name."""
         return self.variant.name
+
+    @property
+    def horizon(self) -> int:
+        """Deprecated: :attr:`prediction_horizon`."""
+        warn_renamed("NMPCSettings", "horizon", "prediction_horizon")
+        return self.prediction_horizon
+
+    @property
+    def corridor_heading(self) -> str:
+        """Deprecated: :attr:`heading_reference` (the env's name)."""
+        warn_renamed("NMPCSettings", "corridor_heading", "heading_reference")
+        return self.heading_reference
 
     @property
     def soft(self) -> bool:
@@ -114,14 +138,40 @@ def resolve_penalty(variant: Variant, pset: ParameterSet) -> SlackPenalty | None
     return pset.penalty(variant.penalty)
 
 
+def renamed_overrides(overrides: dict[str, Any], where: str = "NMPCPolicy.from_env") -> dict[str, Any]:
+    """``overrides`` with the deprecated names (:data:`DEPRECATED_OVERRIDES`) replaced by the new
+    ones, each with a warning; ValueError when both the old and the new name are given."""
+    out = dict(overrides)
+    for old, new in DEPRECATED_OVERRIDES.items():
+        if old not in out:
+            continue
+        warn_renamed(where, old, _NEW_SPELLING[old], stacklevel=4)
+        value = out.pop(old)
+        if new in out:
+            raise ValueError(f"give {new} or its deprecated alias {old}, not both")
+        if old == "realtime":
+            if not isinstance(value, bool):
+                raise ValueError(f"realtime must be True or False, got {value!r}")
+            if not value:
+                continue
+            value = "variant"
+        elif old == "jit" and not isinstance(value, bool):
+            raise ValueError(f"jit must be True or False, got {value!r}")
+        out[new] = value
+    return out
+
+
 def settings_from_env(env: Any, variant: str | Variant = "improved", solver: str = "sqp",
                       **overrides: Any) -> NMPCSettings:
-    """Settings for ``variant`` (a name or a record) from an env: its robot parameters, horizon,
-    paper parameter set and heading reference, with explicit overrides (names in
-    :data:`OVERRIDES`). ``realtime=True`` sets the variant's deployment deadline
-    (``deadline_fraction * T_s``) unless ``deadline_s`` is given; never use it in evaluation."""
+    """Settings for ``variant`` (a name or a record) from an env: its robot parameters, preview
+    horizon (the default prediction horizon), paper parameter set and heading reference, with
+    explicit overrides (names in :data:`OVERRIDES`; the deprecated ones of
+    :data:`DEPRECATED_OVERRIDES` still work, with a warning). ``deadline_s="variant"`` sets the
+    variant's deployment deadline (``deadline_fraction * T_s``); never use a deadline in
+    evaluation."""
     base = env.unwrapped
     spec = get_variant(variant)
+    overrides = renamed_overrides(overrides)
     unknown = sorted(set(overrides) - set(OVERRIDES))
     if unknown:
         raise ValueError(f"unknown override(s) {unknown}; valid overrides: {list(OVERRIDES)}")
@@ -136,24 +186,18 @@ def settings_from_env(env: Any, variant: str | Variant = "improved", solver: str
     w = pset.weights
     weights = CostWeights(Q=overrides.get("Q", w.Q), R=overrides.get("R", w.R),
                           Q_T=overrides.get("Q_T", w.Q_T))
-    horizon = overrides.get("horizon", base.horizon)
+    horizon = overrides.get("prediction_horizon", base.horizon)
     if is_integer(horizon) and not 2 <= horizon <= base.horizon:
-        raise ValueError(f"horizon must be between 2 and the env's preview horizon {base.horizon}, "
-                         f"got {horizon!r}")
+        raise ValueError(f"prediction_horizon must be between 2 and the env's preview horizon "
+                         f"{base.horizon}, got {horizon!r}")
     solver_kw = {k: overrides[k] for k in _SOLVER_FIELDS if k in overrides}
-    if "jit" in overrides:
-        if "compiled" in overrides:
-            raise ValueError("give compiled or its alias jit, not both")
-        if not isinstance(overrides["jit"], bool):
-            raise ValueError(f"jit must be True or False, got {overrides['jit']!r}")
-        solver_kw["compiled"] = overrides["jit"]
-    realtime = overrides.get("realtime", False)
-    if not isinstance(realtime, bool):
-        raise ValueError(f"realtime must be True or False, got {realtime!r}")
-    if realtime and solver_kw.get("deadline_s") is None:
+    if isinstance(solver_kw.get("deadline_s"), str):
+        if solver_kw["deadline_s"] != "variant":
+            raise ValueError(f"deadline_s must be seconds, None or 'variant', got "
+                             f"{solver_kw['deadline_s']!r}")
         if spec.deadline_fraction is None:
-            raise ValueError(f"realtime: variant {spec.name!r} has no default deployment deadline; "
-                             f"pass deadline_s")
+            raise ValueError(f"deadline_s: variant {spec.name!r} has no default deployment deadline; "
+                             f"give it in seconds")
         solver_kw["deadline_s"] = spec.deadline_fraction * base.params.dt
     fallback = spec.fallback_variant
     return NMPCSettings(
@@ -161,10 +205,10 @@ def settings_from_env(env: Any, variant: str | Variant = "improved", solver: str
         params=base.params,
         weights=weights,
         penalty=penalty,
-        horizon=horizon,
+        prediction_horizon=horizon,
         solver=SolverOptions(name=solver, **solver_kw),
         shooting=overrides.get("shooting"),  # None: the record's (NMPCSettings)
-        corridor_heading=getattr(base, "heading_reference", "chord"),
+        heading_reference=getattr(base, "heading_reference", "chord"),
         fallback_penalty=None if fallback is None else resolve_penalty(get_variant(fallback), pset),
         parameter_set=pset.name,
     )

@@ -89,7 +89,7 @@ class PlanChecker:
                  torque_tolerance: float = 0.01, slack_tolerance: float = 1e-6) -> None:
         self.settings = settings
         self.params = p = settings.params
-        self.horizon = N = int(settings.horizon)
+        self.horizon = N = int(settings.prediction_horizon)
         self.torque_tolerance = check_real("torque_tolerance", torque_tolerance, 0.0, 1.0)
         self.slack_tolerance = check_real("slack_tolerance", slack_tolerance, 0.0, 1.0, unit="m")
         lo = np.full(ACTION_DIM, -p.torque_limit) if lower is None else np.asarray(lower, float).reshape(-1)
@@ -102,7 +102,7 @@ class PlanChecker:
         w = settings.weights
         self._Q, self._R, self._Q_T = (np.asarray(v, dtype=np.float64) for v in (w.Q, w.R, w.Q_T))
         self.penalty = settings.penalty
-        self.chord = settings.corridor_heading == "chord"
+        self.chord = settings.heading_reference == "chord"
         self.d_safe = float(p.d_safe)
         self.n_p = STATE_DIM + (N + 1) * ROW_SIZE
 
@@ -144,7 +144,7 @@ class PlanChecker:
 
     def lateral_errors(self, P: np.ndarray, X: np.ndarray) -> np.ndarray:
         """e_lat,i of the predicted states, i = 0..N-1, against the reference chord i -> i+1 (or
-        the reference heading, as the NMPC's ``corridor_heading``)."""
+        the reference heading, as the NMPC's ``heading_reference``)."""
         N = self.horizon
         ref = self._check_P(P)[STATE_DIM:].reshape(N + 1, ROW_SIZE)
         if self.chord:

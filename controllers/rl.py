@@ -38,7 +38,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from controllers._api import PolicyInfo, as_batch, finish, policy_info
+from controllers.base import PolicyInfo, as_batch, policy_info
+from controllers.base import unbatch as finish
 from corridor_env.dynamics import ACTION_DIM
 from corridor_env.observation import convert_observations, obs_size
 from corridor_env.paths import all_path_parameter_names

@@ -79,7 +79,7 @@ _TEMPLATES = ("rti.h", "rti.c")
 
 def supported(settings: NMPCSettings) -> bool:
     """True when the problem of ``settings`` has the split: single shooting with DAQP."""
-    return settings.shooting == "single" and settings.solver.qp_solver(settings.shooting) == "daqp"
+    return settings.shooting == "single" and settings.solver.resolve_qp_solver(settings.shooting) == "daqp"
 
 
 def template_signature() -> str:
@@ -424,7 +424,8 @@ def compiled_backend(prob: NLPProblem, path: Path, daqp_library: Path) -> tuple[
         with build_directory(target.parent) as tmp:
             sources = generate_sources(prob, tmp)
             tmp_lib = tmp / target.name
-            cmd = codegen.compile_command(sources[0], tmp_lib, s.solver.c_compiler, codegen.CODEGEN_FLAGS,
+            cmd = codegen.compile_command(sources[0], tmp_lib, s.solver.resolved_compiler,
+                                          codegen.CODEGEN_FLAGS,
                                           (), (*sources[1:], Path(daqp_library)))
             codegen._run(cmd, target.name)
             os.replace(tmp_lib, target)

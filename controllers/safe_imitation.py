@@ -54,12 +54,12 @@ class SafeILPolicy:
     it acts on global-frame observations (the NMPC's)."""
 
     def __init__(self, il: ILPolicy, nmpc: NMPCPolicy, checker: PlanChecker | None = None) -> None:
-        if nmpc.input_delay:
-            raise ValueError(f"nmpc: the plan check predicts without dead time, got input_delay="
-                             f"{nmpc.input_delay}")
-        if il.plan_steps != nmpc.settings.horizon:
-            raise ValueError(f"nmpc: horizon {nmpc.settings.horizon} differs from the network's "
-                             f"plan_steps {il.plan_steps}")
+        if nmpc.compensated_delay:
+            raise ValueError(f"nmpc: the plan check predicts without dead time, got compensated_delay="
+                             f"{nmpc.compensated_delay}")
+        if il.plan_steps != nmpc.settings.prediction_horizon:
+            raise ValueError(f"nmpc: prediction_horizon {nmpc.settings.prediction_horizon} differs from "
+                             f"the network's plan_steps {il.plan_steps}")
         if nmpc.obs_horizon < il.horizon:
             raise ValueError(f"nmpc: the env previews {nmpc.obs_horizon} steps, the network needs "
                              f"{il.horizon}")
@@ -86,9 +86,10 @@ class SafeILPolicy:
         il = ILPolicy.from_env(env, model, seed=seed)
         if variant is None:
             variant = str(il.meta.get("expert", "nmpc_improved")).removeprefix("nmpc_")
-        if "input_delay" in nmpc_overrides:
-            raise ValueError("input_delay: the plan check predicts without dead time")
-        nmpc_overrides.setdefault("horizon", il.plan_steps)
+        if nmpc_overrides.get("compensated_delay", nmpc_overrides.get("input_delay")):
+            raise ValueError("compensated_delay: the plan check predicts without dead time")
+        if "horizon" not in nmpc_overrides:  # (the deprecated name, renamed by NMPCPolicy.from_env)
+            nmpc_overrides.setdefault("prediction_horizon", il.plan_steps)
         nmpc = NMPCPolicy.from_env(env, variant=variant, **nmpc_overrides)
         checker = PlanChecker.from_nmpc(nmpc, torque_tolerance=torque_tolerance,
                                         slack_tolerance=slack_tolerance)

@@ -20,7 +20,7 @@ a step ends at most one call after it). IPOPT ignores ``termination``. The body-
 sqpmethod's unscaled test then runs to a too-small step (4-7 iterations) on steps where one to
 three iterations pass the scaled test.
 
-Deployment deadline (``deadline_s``, opt-in; ``realtime=True`` in ``NMPCPolicy.from_env`` takes
+Deployment deadline (``deadline_s``, opt-in; ``deadline_s="variant"`` in ``NMPCPolicy.from_env`` takes
 the variant's, :data:`DEADLINE_FRACTION` x T_s = 20 ms at T_s = 50 ms for most variants): wall
 time from the call of ``predict``. Without it (the default, and always in evaluation) every budget
 is an iteration limit, so the same seed gives the same numbers on a quiet or a loaded machine.
@@ -39,6 +39,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from controllers.modes import MODE_NAMES, QRQP_DUAL_INF_TOL, QRQP_MAX_ITER, SolverMode, get_mode  # noqa: F401
+from corridor_env.deprecation import module_aliases, register, warn_renamed
 from corridor_env.params import is_integer, is_real
 
 #: The solver names (``controllers.modes.MODES``: what each means).
@@ -51,7 +52,7 @@ TERMINATIONS: tuple[str, ...] = ("sqpmethod", "kkt")
 #: QP solvers for ``sqp``/``rti``, both bundled with CasADi: ``daqp`` (dual active set for dense
 #: QPs) and ``qrqp`` (sparse QR active set). ``auto``: daqp with single shooting, qrqp with
 #: multiple shooting.
-QPSOLS: tuple[str, ...] = ("auto", "daqp", "qrqp")
+QP_SOLVERS: tuple[str, ...] = ("auto", "daqp", "qrqp")
 #: The DAQP a generated solver is compiled with (:attr:`SolverOptions.daqp`).
 DAQP_BUILDS: tuple[str, ...] = ("project", "casadi")
 #: What ``compiled`` compiles (:attr:`SolverOptions.generate`).
@@ -94,7 +95,8 @@ class SolverOptions:
         tol: IPOPT's ``tol``; sqpmethod's ``tol_pr``/``tol_du``. A ``sqp`` solve that stops on
             its step size is accepted when its KKT residual meets ``tol`` with IPOPT's scaling
             (``NLPProblem.converged``).
-        qpsol: QP solver of ``sqp``/``rti`` (:data:`QPSOLS`).
+        qp_solver: QP solver of ``sqp``/``rti`` (:data:`QP_SOLVERS`; ``auto``: daqp with single
+            shooting, qrqp with multiple shooting, :meth:`resolve_qp_solver`).
         convexify: convexify the exact Hessian for the QP (``sqp``/``rti``; see
             ``controllers.nlp``). False gives sqpmethod's plain exact Hessian.
         compiled: compile the NLP functions to C (CasADi JIT, cached on disk,
@@ -130,7 +132,7 @@ class SolverOptions:
     name: str = "sqp"
     max_iter: int | None = None
     tol: float = 1e-6
-    qpsol: str = "auto"
+    qp_solver: str = "auto"
     convexify: bool = True
     compiled: bool | None = None
     compiler: str | None = None
@@ -165,8 +167,8 @@ class SolverOptions:
             raise ValueError(f"generate must be one of {GENERATE}, got {self.generate!r}")
         if not isinstance(self.daqp, str) or self.daqp not in DAQP_BUILDS:
             raise ValueError(f"daqp must be one of {DAQP_BUILDS}, got {self.daqp!r}")
-        if self.qpsol not in QPSOLS:
-            raise ValueError(f"qpsol must be one of {QPSOLS}, got {self.qpsol!r}")
+        if self.qp_solver not in QP_SOLVERS:
+            raise ValueError(f"qp_solver must be one of {QP_SOLVERS}, got {self.qp_solver!r}")
         if self.preparation not in PREPARATIONS:
             raise ValueError(f"preparation must be one of {PREPARATIONS}, got {self.preparation!r}")
         if self.termination is not None and self.termination not in TERMINATIONS:
@@ -196,22 +198,45 @@ class SolverOptions:
         return dataclasses.replace(self, name="sqp", max_iter=1)
 
     @property
-    def budget_s(self) -> float:
-        """``deadline_s`` as a number (``math.inf`` without a budget)."""
+    def deadline(self) -> float:
+        """``deadline_s`` as a number of seconds (``math.inf`` without a deadline)."""
         return math.inf if self.deadline_s is None else float(self.deadline_s)
 
     @property
-    def c_compiler(self) -> str:
+    def resolved_compiler(self) -> str:
         """The C compiler ``compiled`` uses: ``compiler``, else ``$CC``, else ``gcc``."""
         return self.compiler or os.environ.get("CC") or "gcc"
 
-    def qp_solver(self, shooting: str) -> str:
+    def resolve_qp_solver(self, shooting: str) -> str:
         """The QP solver ``sqp``/``rti`` uses with this shooting (resolves ``auto``)."""
-        if self.qpsol != "auto":
-            return self.qpsol
+        if self.qp_solver != "auto":
+            return self.qp_solver
         return "daqp" if shooting == "single" else "qrqp"
+
+    # deprecated names (CHANGELOG.md, 1.0.0)
+    @property
+    def budget_s(self) -> float:
+        """Deprecated: :attr:`deadline`."""
+        warn_renamed("SolverOptions", "budget_s", "deadline")
+        return self.deadline
+
+    @property
+    def c_compiler(self) -> str:
+        """Deprecated: :attr:`resolved_compiler`."""
+        warn_renamed("SolverOptions", "c_compiler", "resolved_compiler")
+        return self.resolved_compiler
+
+    @property
+    def qpsol(self) -> str:
+        """Deprecated: :attr:`qp_solver`."""
+        warn_renamed("SolverOptions", "qpsol", "qp_solver")
+        return self.qp_solver
 
     def casadi_options(self, shooting: str = "single") -> dict[str, Any]:
         """``nlpsol`` options (the mode's, ``controllers.modes``): expanded SX, no output on
         stdout, no exception on failure (the JIT options are added by ``controllers.compiled``)."""
         return self.mode.casadi_options(self, shooting)
+
+for _old, _new in (("budget_s", "deadline"), ("c_compiler", "resolved_compiler"), ("qpsol", "qp_solver")):
+    register("SolverOptions", _old, _new)
+__getattr__ = module_aliases(__name__, {"QPSOLS": ("QP_SOLVERS", lambda: QP_SOLVERS)})

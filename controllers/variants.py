@@ -6,7 +6,7 @@ know about a variant: which corridor rows (centre line [2.5]/[2.10], body rows),
 which slack penalty [2.11-2.13] (a key of the paper parameter set or explicit constants), paper or
 extra, its deployment deadline and its fallback chain. Adding a variant is adding a record (the
 paper's five are docs/formulation.md §4, the extras §7). The names are also listed, without the
-records, in :data:`corridor_env.costs.NMPC_VARIANTS` (the env layer does not import
+records, in :data:`corridor_env.costs.VARIANT_NAMES` (the env layer does not import
 ``controllers``; a test keeps the two equal).
 """
 
@@ -23,7 +23,7 @@ from controllers.solvers import DEADLINE_FRACTION, SHOOTING, TERMINATIONS
 from corridor_env.costs import SlackPenalty
 from corridor_env.params import is_integer, is_real
 
-__all__ = ["BodyRows", "CentreRows", "Fallback", "Variant", "VARIANTS", "PAPER_VARIANTS",
+__all__ = ["BodyRows", "CentreRows", "Fallback", "Variant", "VARIANTS", "VARIANT_NAMES", "PAPER_VARIANTS",
            "EXTRA_VARIANTS", "SOFT_VARIANTS", "get_variant"]
 
 
@@ -104,7 +104,7 @@ class Variant:
             for a variant without slack.
         paper: True for the paper's variants, False for the extras.
         deadline_fraction: deployment deadline per step as a fraction of T_s (applied only when
-            a deployment deadline is asked for, ``realtime=True``; never in evaluation); None:
+            a deployment deadline is asked for, ``deadline_s="variant"``; never in evaluation); None:
             no default deployment deadline.
         precheck_fixed_rows: check the hard rows i = 0, 1 (fixed by the measured state) before
             solving and report the paper's infeasible statuses (``hard``).
@@ -216,8 +216,10 @@ _RECORDS = (
             doc="improved centre corridor and body rows against the walls (exact penalty)"),
 )
 
-#: Every NMPC variant by name, the paper's five first.
+#: Every NMPC variant's record by name, the paper's five first.
 VARIANTS: Mapping[str, Variant] = MappingProxyType({v.name: v for v in _RECORDS})
+#: Every NMPC variant's name (:data:`corridor_env.costs.VARIANT_NAMES` in the env layer).
+VARIANT_NAMES: tuple[str, ...] = tuple(VARIANTS)
 PAPER_VARIANTS: tuple[str, ...] = tuple(v.name for v in _RECORDS if v.paper)
 EXTRA_VARIANTS: tuple[str, ...] = tuple(v.name for v in _RECORDS if not v.paper)
 #: The paper's variants with a slack-softened centre corridor.

@@ -13,9 +13,10 @@ from gymnasium.envs.registration import register, registry
 from corridor_env._version import __version__  # one version for the three packages
 from corridor_env.costs import (
     HARDWARE,
+    PAPER_VARIANTS,
     PARAMETER_SETS,
     SIMULATION,
-    VARIANTS,
+    VARIANT_NAMES,
     CostWeights,
     ParameterSet,
     SlackPenalty,
@@ -48,7 +49,8 @@ __all__ = [
     "RANDOM_ENV_ID",
     "SCENARIOS",
     "SIMULATION",
-    "VARIANTS",
+    "PAPER_VARIANTS",
+    "VARIANT_NAMES",
     "CirclePath",
     "CorridorTrackingEnv",
     "CostWeights",
@@ -63,3 +65,7 @@ __all__ = [
     "get_scenario",
     "make_path",
 ]
+
+from corridor_env.deprecation import module_aliases as _aliases  # noqa: E402
+
+__getattr__ = _aliases(__name__, {"VARIANTS": ("PAPER_VARIANTS", lambda: PAPER_VARIANTS)})

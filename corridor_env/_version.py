@@ -1,3 +1,3 @@
 """The one version of the corridor-nmpc distribution, read by its three packages and by pyproject.toml."""
 
-__version__ = "0.3.0"
+__version__ = "1.0.0"

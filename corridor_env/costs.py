@@ -14,9 +14,11 @@ from typing import Any
 
 import numpy as np
 
+from corridor_env.deprecation import module_aliases
 from corridor_env.params import ParameterTypeError, check_choice, is_real
 
-VARIANTS: tuple[str, ...] = ("standard", "hard", "soft_fixed", "soft_no_adaptive", "improved")
+#: The paper's five NMPC variants' names (docs/formulation.md §4).
+PAPER_VARIANTS: tuple[str, ...] = ("standard", "hard", "soft_fixed", "soft_no_adaptive", "improved")
 SOFT_VARIANTS: tuple[str, ...] = ("soft_fixed", "soft_no_adaptive", "improved")
 #: Variants beyond the paper: ``footprint`` softens the body corners against the aisle walls
 #: (``W_aisle/2 - d_margin``) with the ``improved`` penalty, instead of the centre line;
@@ -25,7 +27,10 @@ SOFT_VARIANTS: tuple[str, ...] = ("soft_fixed", "soft_no_adaptive", "improved")
 EXTRA_VARIANTS: tuple[str, ...] = ("footprint", "improved_footprint")
 #: Every NMPC variant's name, the paper's five first (the records, with what each variant is, are
 #: ``controllers.variants.VARIANTS``; this layer lists the names only and a test keeps both equal).
-NMPC_VARIANTS: tuple[str, ...] = VARIANTS + EXTRA_VARIANTS
+VARIANT_NAMES: tuple[str, ...] = PAPER_VARIANTS + EXTRA_VARIANTS
+
+__getattr__ = module_aliases(__name__, {"VARIANTS": ("PAPER_VARIANTS", lambda: PAPER_VARIANTS),
+                                        "NMPC_VARIANTS": ("VARIANT_NAMES", lambda: VARIANT_NAMES)})
 
 
 #: Saturation of every numeric cost term (stage cost, slack penalty): far above any cost a robot
@@ -142,9 +147,9 @@ class ParameterSet:
         (``controllers.variants``) name the key their penalty comes from."""
         if variant in self.penalties:
             return self.penalties[variant]
-        if variant in VARIANTS:
+        if variant in PAPER_VARIANTS:
             return None
-        raise ValueError(f"variant must be one of {VARIANTS} or a penalty key "
+        raise ValueError(f"variant must be one of {PAPER_VARIANTS} or a penalty key "
                          f"{tuple(self.penalties)}, got {variant!r}")
 
 

@@ -17,7 +17,6 @@ import json
 import logging
 import os
 import time
-import warnings
 from collections import Counter
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -27,6 +26,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from corridor_env.deprecation import register, warn_renamed
 from corridor_env.env_ids import ENV_ID
 from corridor_env.metrics import aggregate_metrics, fallback_pct, infeasible_start
 from corridor_env.params import MAX_N_SAMPLES, check_integer, check_n_jobs, check_writable_dir
@@ -34,6 +34,9 @@ from corridor_env.runner import Policy, PolicyContractError, check_policy, run_e
 from corridor_env.scenarios import MULTI_IC_STUDIES, SCENARIOS, episodes_of
 
 logger = logging.getLogger(__name__)
+register("corridor_env.evaluation.evaluate", "controller names", "corridor_nmpc.experiments.evaluate")
+register("EvaluationResult", "to_markdown", "corridor_env.report.tables_markdown(result)")
+register("EvaluationResult", "save", "corridor_env.report.write_evaluation(result, directory)")
 
 PolicyFactory = Callable[[gym.Env], Policy]
 
@@ -273,8 +276,8 @@ def _resolve(label: str, value: Any) -> tuple[PolicyFactory, dict[str, Any]]:
             raise ValueError(f"policies[{label!r}]: {spec.policy!r} is a controller name; names are "
                              "resolved by corridor_nmpc.experiments.evaluate (or pass the factory "
                              "controllers.controller_spec(name))")
-        warnings.warn("controller names in corridor_env.evaluation.evaluate are deprecated; use "
-                      "corridor_nmpc.experiments.evaluate", DeprecationWarning, stacklevel=4)
+        warn_renamed("corridor_env.evaluation.evaluate", "controller names",
+                     "corridor_nmpc.experiments.evaluate", stacklevel=5)
         try:
             reg = _name_resolver(spec.policy, **dict(spec.overrides))
         except ValueError as exc:
@@ -429,16 +432,13 @@ class EvaluationResult:
 
     def to_markdown(self, title: str = "Evaluation", columns: Sequence[str] | None = None) -> str:
         """Deprecated: ``corridor_env.report.tables_markdown(result, ...)``."""
-        warnings.warn("EvaluationResult.to_markdown is deprecated; use "
-                      "corridor_env.report.tables_markdown(result)", DeprecationWarning, stacklevel=2)
+        warn_renamed("EvaluationResult", "to_markdown", "corridor_env.report.tables_markdown(result)")
         return _report().tables_markdown(self, title=title, columns=columns)
 
     def save(self, directory: str | Path, *, figures: bool = True, title: str = "Evaluation",
              columns: Sequence[str] | None = None, header: str = "") -> Path:
         """Deprecated: ``corridor_env.report.write_evaluation(result, directory, ...)``."""
-        warnings.warn("EvaluationResult.save is deprecated; use "
-                      "corridor_env.report.write_evaluation(result, directory)", DeprecationWarning,
-                      stacklevel=2)
+        warn_renamed("EvaluationResult", "save", "corridor_env.report.write_evaluation(result, directory)")
         return _report().write_evaluation(self, Path(directory), figures=figures, title=title,
                                           columns=columns, header=header)
 

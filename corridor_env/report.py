@@ -10,7 +10,6 @@ are their parts. Names, units, formats and headers of the metrics come from
 from __future__ import annotations
 
 import json
-import warnings
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
@@ -19,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from corridor_env import figure_style as style
+from corridor_env.deprecation import register, warn_renamed
 from corridor_env.geometry import offset_curve
 from corridor_env.metrics import (
     BOUNDED_KEYS,
@@ -165,10 +165,12 @@ def write_evaluation(result: EvaluationResult, out: str | Path, *, figures: bool
     return out
 
 
+register("corridor_env.report", "save_result", "corridor_env.report.write_evaluation")
+
+
 def save_result(result: EvaluationResult, out: Path, **kwargs: Any) -> Path:
     """Deprecated name of :func:`write_evaluation`."""
-    warnings.warn("corridor_env.report.save_result is deprecated; use write_evaluation",
-                  DeprecationWarning, stacklevel=2)
+    warn_renamed("corridor_env.report", "save_result", "corridor_env.report.write_evaluation")
     return write_evaluation(result, out, **kwargs)
 
 

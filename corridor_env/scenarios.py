@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, fields
 from types import MappingProxyType
 from typing import Any
 
-from corridor_env.costs import VARIANTS
+from corridor_env.costs import PAPER_VARIANTS
 from corridor_env.params import MAX_N_SAMPLES, ParameterTypeError, check_choice, check_integer
 from corridor_env.paths import ReferencePath, make_path
 
@@ -47,7 +47,7 @@ class Scenario:
         return make_path(self.path_kind, **{**self.path_params, **overrides})
 
 
-ALL = VARIANTS
+ALL = PAPER_VARIANTS
 _SIM = 631  # k = 0..630, 31.5 s, initial state included (docs/formulation.md §5: consistent with the paper)
 _HW = 1280  # about 64 s
 

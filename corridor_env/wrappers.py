@@ -13,11 +13,11 @@ still works for one release, with a ``DeprecationWarning``.
 
 from __future__ import annotations
 
-import warnings
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
 
+from corridor_env.deprecation import register, warn_renamed
 from corridor_env.training_distribution import log_cost_reward
 
 #: Key of the contact cost that :class:`ContactCost` adds to ``info``.
@@ -48,10 +48,13 @@ class ContactCost(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
+for _name in ("RandomTrackingEnv", "RANDOM_ENV_ID", "VALIDATION_SEED"):
+    register("corridor_env.wrappers", _name, f"corridor_env.training_distribution.{_name}")
+
+
 def __getattr__(name: str) -> Any:
     if name in ("RandomTrackingEnv", "RANDOM_ENV_ID", "VALIDATION_SEED"):
-        warnings.warn(f"corridor_env.wrappers.{name} moved to corridor_env.training_distribution",
-                      DeprecationWarning, stacklevel=2)
+        warn_renamed("corridor_env.wrappers", name, f"corridor_env.training_distribution.{name}")
         from corridor_env import training_distribution
 
         return getattr(training_distribution, name)

@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from corridor_env._version import __version__
+from corridor_env.deprecation import register, warn_renamed
 
 
 def check_controllers() -> None:
@@ -28,13 +29,13 @@ def check_controllers() -> None:
 def models_dir() -> Path:
     """Deprecated alias of :func:`controllers.rl.models_dir` (the shipped models are package data of
     the layer that loads them); kept for one release."""
-    import warnings
-
     from controllers.rl import models_dir as _models_dir
 
-    warnings.warn("corridor_nmpc.models_dir() moved to controllers.rl.models_dir()", DeprecationWarning,
-                  stacklevel=2)
+    warn_renamed("corridor_nmpc", "models_dir()", "controllers.rl.models_dir()")
     return _models_dir()
 
+
+register("corridor_nmpc", "ppo_lagrangian", "controllers.ppo_lagrangian")
+register("corridor_nmpc", "models_dir()", "controllers.rl.models_dir()")
 
 __all__ = ["__version__", "check_controllers", "models_dir"]

@@ -10,8 +10,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from corridor_env.deprecation import REMOVAL, register
+
 #: The release that removes the deprecated spellings of this one (CHANGELOG.md).
-ALIAS_REMOVAL = "1.1.0"
+ALIAS_REMOVAL = REMOVAL
 #: Deprecated spellings already warned about in this process (each warns once).
 _warned: set[str] = set()
 
@@ -122,6 +124,7 @@ class DeprecatedAlias(argparse.Action):
 def add_deprecated_alias(parser: argparse.ArgumentParser, old: str, canonical: argparse.Action,
                          removal: str = ALIAS_REMOVAL) -> argparse.Action:
     """Register ``old`` as a :class:`DeprecatedAlias` of ``canonical`` (an action of ``parser``)."""
+    register(parser.prog, old, canonical.option_strings[0])
     return parser.add_argument(old, action=DeprecatedAlias, dest=canonical.dest, canonical=canonical,
                                removal=removal)
 

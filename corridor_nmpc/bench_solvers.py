@@ -19,7 +19,7 @@ Part 2 (campaigns, default configuration): random starts (``|e_lat,0| <= 0.12`` 
 ``|e_psi,0| <= 0.3`` rad, every scenario of the paper) and plant mismatch (payload, rolling
 resistance, viscous friction, actuator lag, torque noise, RK4 plant), at least
 ``--campaign-steps`` steps per variant each, with the variant's deployment deadline where its
-record has one (``realtime=True``): retries, steps not solved, deadline misses, the fraction of
+record has one (``deadline_s="variant"``): retries, steps not solved, deadline misses, the fraction of
 steps whose CPU (wall) time exceeded the deadline, and the worst case.
 
 Configurations run one after the other, never interleaved (interleaving slows each 2-2.5x
@@ -53,7 +53,7 @@ import corridor_env  # noqa: F401  (registers the env)
 from controllers import NMPCPolicy
 from controllers.modes import get_mode
 from controllers.variants import VARIANTS
-from corridor_env.costs import NMPC_VARIANTS
+from corridor_env.costs import VARIANT_NAMES
 from corridor_env.env_ids import ENV_ID
 from corridor_env.scenarios import SCENARIOS as ALL_SCENARIOS
 from corridor_env.scenarios import get_scenario
@@ -174,14 +174,14 @@ def run_loops(env: gym.Env, pol: NMPCPolicy, episodes: list[dict[str, Any]], run
         run.e_lat.append(trace)
 
 
-def make_policy(env: gym.Env, variant: str, config: str, realtime: bool = False
+def make_policy(env: gym.Env, variant: str, config: str, deadline: bool = False
                 ) -> tuple[NMPCPolicy, float]:
-    """The policy of a configuration and its construction time (s); ``realtime``: with the
+    """The policy of a configuration and its construction time (s); ``deadline``: with the
     variant's deployment deadline, where its record has one."""
     t0 = time.perf_counter()
     kw = dict(CONFIGS[config])
-    if realtime and VARIANTS[variant].deadline_fraction is not None and get_mode(kw["solver"]).local:
-        kw["realtime"] = True
+    if deadline and VARIANTS[variant].deadline_fraction is not None and get_mode(kw["solver"]).local:
+        kw["deadline_s"] = "variant"
     pol = NMPCPolicy.from_env(env, variant=variant, **kw)
     return pol, time.perf_counter() - t0
 
@@ -256,10 +256,10 @@ def bench_paper(variants: list[str], configs: list[str], n_samples: int,
             pol, build_s = make_policy(env, variant, config)
             run = Run()
             run_loops(env, pol, [{}], run)
-            row = run.summary(pol.settings.solver.budget_s)
+            row = run.summary(pol.settings.solver.deadline)
             row["build_s"] = build_s
             row["compiled"] = bool(pol.problem.compiled)
-            row["budget_ms"] = pol.settings.solver.budget_s * 1e3
+            row["budget_ms"] = pol.settings.solver.deadline * 1e3
             row["e_lat"] = run.e_lat[0]
             per_scen[scenario] = row
         out.setdefault(variant, {})[config] = per_scen
@@ -293,8 +293,8 @@ def bench_campaigns(variants: list[str], steps: int, episode_steps: int,
             else:
                 kw["plant_effects"] = MISMATCH
             env = gym.make(ENV_ID, scenario=scenario, **kw)
-            pol, _ = make_policy(env, variant, DEFAULT, realtime=True)
-            budget = pol.settings.solver.budget_s
+            pol, _ = make_policy(env, variant, DEFAULT, deadline=True)
+            budget = pol.settings.solver.deadline
             run_loops(env, pol, [{"seed": s} for s in range(per_scen)], run)
         row = run.summary(budget)
         row["budget_ms"] = budget * 1e3
@@ -453,7 +453,7 @@ def main(argv: list[str] | None = None) -> int:
     """Command line (``corridor-nmpc bench solvers``); returns the exit status."""
     parser = argparse.ArgumentParser(prog="corridor-nmpc bench solvers",
                                      description=__doc__.splitlines()[0])
-    parser.add_argument("--variants", nargs="+", default=list(NMPC_VARIANTS),
+    parser.add_argument("--variants", nargs="+", default=list(VARIANT_NAMES),
                         help="NMPC variants (default: all)")
     parser.add_argument("--configs", nargs="+", default=list(DEFAULT_CONFIGS),
                         help=f"solver configurations of {' '.join(CONFIGS)} "
@@ -487,9 +487,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.readme is not None:
         writable_file(parser, args.readme, "--readme")
     out_dir(parser, args.out, "--out")
-    bad = sorted(set(args.variants) - set(NMPC_VARIANTS))
+    bad = sorted(set(args.variants) - set(VARIANT_NAMES))
     if bad:
-        parser.error(f"unknown variant(s) {bad}; choose from {list(NMPC_VARIANTS)}")
+        parser.error(f"unknown variant(s) {bad}; choose from {list(VARIANT_NAMES)}")
     bad = sorted(set(args.configs) - set(CONFIGS))
     if bad:
         parser.error(f"unknown configuration(s) {bad}; choose from {list(CONFIGS)}")

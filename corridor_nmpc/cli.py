@@ -186,7 +186,7 @@ def _add_reproduce(sub: Any) -> None:
 
 
 def _reproduce(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    from corridor_env.costs import VARIANTS
+    from corridor_env.costs import PAPER_VARIANTS
     from corridor_env.evaluation import PAPER_TABLES, PolicySpec, evaluate, paper_pairs
     from corridor_env.report import write_evaluation
 
@@ -201,7 +201,7 @@ def _reproduce(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
         tables = [t for t in PAPER_TABLES if t in args.only]
     out = _out_dir(parser, args.out)
     policies = _resolve(parser, {v: PolicySpec(f"nmpc_{v}", overrides={"solver": args.solver})
-                                 for v in VARIANTS}, "--solver")
+                                 for v in PAPER_VARIANTS}, "--solver")
     result = evaluate(policies, tables, n_jobs=args.n_jobs, n_samples=args.n_samples,
                       only={t: l for t, l in paper_pairs().items() if t in tables})
     result.meta["command"] = "corridor-nmpc reproduce " + " ".join(args.argv)

@@ -81,7 +81,7 @@ class NMPCExpert:
             inner = getattr(env.unwrapped, "inner", env.unwrapped)
             self.policy = make_controller(self.name, inner)
             self._key = key
-            self.plan_steps = int(self.policy.settings.horizon)
+            self.plan_steps = int(self.policy.settings.prediction_horizon)
             self.torque_limit = float(self.policy.settings.params.torque_limit)
 
     def reset(self) -> None:

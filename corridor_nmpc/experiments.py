@@ -70,7 +70,7 @@ def dc_spec(name: str, conds: Sequence[_sweep.Condition]) -> PolicySpec:
     """The policy of a dead-time compensated name ``nmpc_<variant>_dc``: the variant compensating the
     env's fixed input delay with N_p = 20, on an env that previews 20 + the sweep's largest delay."""
     base = name.removesuffix(DC_SUFFIX)
-    return PolicySpec(controller_spec(base, input_delay="env", horizon=_sweep.DC_HORIZON),
+    return PolicySpec(controller_spec(base, compensated_delay="env", prediction_horizon=_sweep.DC_HORIZON),
                       env_kwargs={"horizon": _sweep.DC_HORIZON + _sweep.max_delay(conds)})
 
 
@@ -100,7 +100,7 @@ def delay_study(seeds: Sequence[int], n_samples: int | None = None, n_jobs: int 
     NMPC keeps N_p = 20; the env previews 20 + the largest assumed delay samples."""
     preview = _sweep.delay_preview(cells)
     policies = {_sweep.delay_label(v, a): PolicySpec(
-        controller_spec(f"nmpc_{v}", horizon=_sweep.DC_HORIZON, input_delay=a),
+        controller_spec(f"nmpc_{v}", prediction_horizon=_sweep.DC_HORIZON, compensated_delay=a),
         env_kwargs={"horizon": preview}) for v, a, _ in cells}
     cases, only = _sweep.delay_cases(seeds, n_samples, scenarios, cells)
     result = _evaluation.evaluate(policies, cases, n_jobs=n_jobs, seed=0, progress=progress,

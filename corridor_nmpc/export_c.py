@@ -165,8 +165,10 @@ def not_exported(variant: str) -> str | None:
 
 
 def export(variant: str, out: str | Path, solver: str = "sqp", scenario: str = "recovery_line",
-           horizon: int | None = None, steps: int = 200, seed: int = 0) -> Path:
-    """Write the C solver of ``variant`` into ``out`` (module doc); returns ``out``."""
+           prediction_horizon: int | None = None, steps: int = 200, seed: int = 0, *,
+           horizon: int | None = None) -> Path:
+    """Write the C solver of ``variant`` into ``out`` (module doc); returns ``out``. ``horizon``:
+    the deprecated name of ``prediction_horizon``."""
     import casadi as ca
     import gymnasium as gym
 
@@ -175,19 +177,27 @@ def export(variant: str, out: str | Path, solver: str = "sqp", scenario: str = "
     from controllers.nmpc import NMPCPolicy, _Companion, _Role
     from corridor_env._version import __version__
 
+    if horizon is not None:
+        from corridor_env.deprecation import warn_renamed
+
+        warn_renamed("corridor_nmpc.export_c.export", "horizon", "prediction_horizon")
+        if prediction_horizon is not None:
+            raise ValueError("give prediction_horizon or its deprecated alias horizon, not both")
+        prediction_horizon = horizon
+    horizon = prediction_horizon
     out = Path(out)
     message = not_exported(variant)
     if message is not None:
         raise ValueError(f"variant: {message}")
-    check_integer("horizon", DEFAULT_HORIZON if horizon is None else horizon, MIN_HORIZON, MAX_HORIZON,
-                  unit="steps")
+    check_integer("prediction_horizon", DEFAULT_HORIZON if horizon is None else horizon, MIN_HORIZON,
+                  MAX_HORIZON, unit="steps")
     check_integer("steps", steps, 1, max_steps(scenario), unit=f"steps (the episode of {scenario})")
     # the env previews at least the NMPC's horizon (the controller's window of the reference)
     env = gym.make("CorridorTracking-v0", scenario=scenario,
                    horizon=max(DEFAULT_HORIZON, horizon or DEFAULT_HORIZON))
     kw: dict[str, Any] = {"compiled": False}
     if horizon is not None:
-        kw["horizon"] = horizon
+        kw["prediction_horizon"] = horizon
     policy = NMPCPolicy.from_env(env, variant=variant, solver=solver, **kw)
     prob = policy.problem
     events = _record_episode(policy, env, steps, seed)
@@ -233,7 +243,7 @@ def add_export_command(sub: Any) -> None:
     from controllers.modes import MODES
     from controllers.variants import VARIANTS
     from corridor_env.scenarios import SCENARIOS
-    from corridor_nmpc.argtypes import int_range, positive_int
+    from corridor_nmpc.argtypes import add_deprecated_alias, int_range, positive_int
 
     p = sub.add_parser("export-c", help="write a self-contained C solver of one NMPC variant",
                        description=__doc__.replace("``", ""),
@@ -256,9 +266,10 @@ def add_export_command(sub: Any) -> None:
                    help="solver mode (the compiled ones; rti: with the preparation/feedback split)")
     p.add_argument("--scenario", default="recovery_line", choices=tuple(SCENARIOS),
                    help="scenario of the default parameters and of the recorded episode")
-    p.add_argument("--horizon", type=int_range(MIN_HORIZON, MAX_HORIZON), default=None,
-                   help=f"prediction horizon N, {MIN_HORIZON} to {MAX_HORIZON} (default: {DEFAULT_HORIZON}, "
-                   "the paper's; generation time and code size grow with N)")
+    add_deprecated_alias(p, "--horizon", p.add_argument(
+        "--prediction-horizon", type=int_range(MIN_HORIZON, MAX_HORIZON), default=None,
+        help=f"prediction horizon N, {MIN_HORIZON} to {MAX_HORIZON} (default: {DEFAULT_HORIZON}, "
+        "the paper's; generation time and code size grow with N)"))
     p.add_argument("--steps", type=positive_int, default=200,
                    help="steps of the recorded episode (default: 200; at most the steps of the "
                    "scenario's episode: " + ", ".join(f"{k} {max_steps(k)}" for k in SCENARIOS) + ")")
@@ -282,9 +293,9 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser | None = None)
     if args.steps > most:
         problems["--steps"] = (f"at most {most} on --scenario {args.scenario} (its episode has {most + 1} "
                                f"samples), got {args.steps}")
-    horizon = DEFAULT_HORIZON if args.horizon is None else args.horizon
+    horizon = DEFAULT_HORIZON if args.prediction_horizon is None else args.prediction_horizon
     if not MIN_HORIZON <= horizon <= MAX_HORIZON:
-        problems["--horizon"] = f"must be between {MIN_HORIZON} and {MAX_HORIZON}, got {horizon}"
+        problems["--prediction-horizon"] = f"must be between {MIN_HORIZON} and {MAX_HORIZON}, got {horizon}"
     for flag, problem in problems.items():
         if problem is None:
             continue
@@ -292,6 +303,6 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser | None = None)
         if parser is not None:
             parser.error(f"{flag} {text}")
         raise ValueError(f"{flag.lstrip('-')} {text}")
-    export(args.variant, out, args.solver, args.scenario, args.horizon, args.steps)
+    export(args.variant, out, args.solver, args.scenario, args.prediction_horizon, args.steps)
     sys.stdout.write(f"wrote {out} (make -C {out} test)\n")
     return 0

@@ -1,10 +1,8 @@
 """Moved: PPO-Lagrangian lives in :mod:`controllers.ppo_lagrangian` (this alias warns, one release)."""
 
-import warnings
-
 from controllers.ppo_lagrangian import CostRecorder, PPOLagrangian
+from corridor_env.deprecation import warn_renamed
 
-warnings.warn("corridor_nmpc.ppo_lagrangian moved to controllers.ppo_lagrangian", DeprecationWarning,
-              stacklevel=2)
+warn_renamed("corridor_nmpc", "ppo_lagrangian", "controllers.ppo_lagrangian")
 
 __all__ = ["CostRecorder", "PPOLagrangian"]

@@ -34,9 +34,9 @@ myst_heading_anchors = 4
 suppress_warnings = []
 
 # Run outputs kept beside the published documents, not pages of the site.
-# solvers/threads.md has no title of its own: results/threads.md includes it.
-exclude_patterns = ["_build", "solvers/threads.md", "rl/runs", "rl/trials/*/", "**/.ipynb_checkpoints",
-                    "generate.py", "docstrings.py"]
+# solvers/threads.md and solvers/rti_closed_loop.md have no title of their own: results/ includes them.
+exclude_patterns = ["_build", "solvers/threads.md", "solvers/rti_closed_loop.md", "rl/runs", "rl/trials/*/",
+                    "**/.ipynb_checkpoints", "generate.py", "docstrings.py"]
 
 # API reference: the docstrings are plain prose with ``code`` (no Args/Returns sections).
 autodoc_default_options = {"members": True, "show-inheritance": True}

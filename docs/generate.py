@@ -15,8 +15,9 @@
 * ``reference/controllers.md``: the registered controllers, from ``controllers.REGISTRY``;
 * ``reference/scenarios.md``: the scenarios, multi-IC studies and suites, from
   ``corridor_env.scenarios`` and ``corridor_env.evaluation.SUITES``;
-* ``reference/names.md``: the parameter names (a stub: the robot parameters of
-  ``corridor_env.params.RobotParams`` until the vocabulary table exists);
+* ``reference/names.md``: one name per concept (``corridor_nmpc.vocabulary.CONCEPTS``), the
+  deprecated names with their removal (``corridor_env.deprecation.ALIASES``) and the robot
+  parameters (``corridor_env.params.RobotParams``);
 * ``examples/``: the gallery, one page per script of ``examples/`` (its docstring and its code).
 
 The written files are listed in ``docs/.gitignore``: they are outputs, never edited by hand.
@@ -356,7 +357,7 @@ def variants_page(written: list[Path]) -> None:
             "`NMPCPolicy.from_env(env, variant=...)` takes a name or a record. The paper's variants are "
             "docs/formulation.md §4 ([formulation](../formulation.md)), the extras §7 and §8. "
             f"Deadlines are shown at the default sampling period T_s = {dt:g} s; they apply only "
-            "when a deployment deadline is asked for (`realtime=True`).\n\n"
+            "when a deployment deadline is asked for (`deadline_s=\"variant\"`).\n\n"
             + "## The problem\n\n"
             + table(("variant", "kind", "what it is", "centre rows", "body rows", "penalty"),
                     [r[0] for r in rows])
@@ -430,26 +431,68 @@ def scenarios_page(written: list[Path]) -> None:
     _write(DOCS / "reference" / "scenarios.md", text, written)
 
 
-def names_page(written: list[Path]) -> None:
-    """Stub of the vocabulary table: the robot parameters with their defaults and ranges. The
-    vocabulary (one name per quantity across the env keywords, the NMPC overrides and the
-    flags) will replace the rows; the page, its place in the site and its generator stay."""
-    from corridor_env import params
+def _registered_aliases() -> list[tuple[str, str, str]]:
+    """Every deprecated alias: the modules that define some are imported and the command line's
+    parsers built (a flag's alias registers with its parser)."""
+    from corridor_env import deprecation
 
+    for module in ("corridor_env", "corridor_env.evaluation", "corridor_env.report", "corridor_env.wrappers",
+                   "controllers", "controllers._api", "controllers.nmpc", "controllers.solvers",
+                   "controllers.nmpc_settings", "corridor_nmpc"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            importlib.import_module(module)
+    from corridor_nmpc.cli import build_parser
+
+    build_parser()
+    return list(deprecation.ALIASES)
+
+
+def names_text() -> str:
+    """The reference page of names: the concepts (``corridor_nmpc.vocabulary.CONCEPTS``), the
+    deprecated names (``corridor_env.deprecation.ALIASES``) and the robot parameters."""
+    from corridor_env import deprecation, params
+    from corridor_nmpc.vocabulary import CONCEPTS
+
+    concepts = [(c.concept, rst_to_md(c.meaning), code(c.env) if c.env else "—",
+                 code(c.controller) if c.controller else "—",
+                 code("settings." + c.settings) if c.settings else "—",
+                 "<br>".join(code(f) for f in c.cli) or "—") for c in CONCEPTS]
+    aliases = [(code(where), code(old), code(new), deprecation.REMOVAL)
+               for where, old, new in sorted(_registered_aliases())]
     ranges = getattr(params, "ROBOT_PARAM_RANGES", {})
-    rows = []
+    robot = []
     for f in dataclasses.fields(params.RobotParams):
         low, high = ranges.get(f.name, (None, None))
-        rows.append((code(f.name), code(f.default), cell(f"[{low:g}, {high:g}]" if low is not None else None),
-                     code("RobotParams." + f.name), "—"))
-    text = (BANNER.format(source="`corridor_env.params.RobotParams` (stub)")
-            + "# Names of parameters\n\n"
-            "```{note}\nThis table is a stub: it lists the robot parameters "
-            "({py:class}`corridor_env.params.RobotParams`, every one an env keyword) with their "
-            "defaults and accepted ranges. The table of every parameter name (env keywords, NMPC "
-            "overrides, CLI flags) with its symbol, unit and meaning will be generated here.\n```\n\n"
-            + table(("name", "default", "range", "where", "symbol"), rows))
-    _write(DOCS / "reference" / "names.md", text, written)
+        bounds = f"[{low:g}, {high:g}]" if low is not None else None
+        robot.append((code(f.name), code(f.default), cell(bounds)))
+    return (BANNER.format(source="`corridor_nmpc.vocabulary.CONCEPTS`, `corridor_env.deprecation.ALIASES` "
+                          "and `corridor_env.params.RobotParams`")
+            + "# Names\n\nOne name per concept. The columns are where a name is typed: the env keyword "
+            "(`gym.make(\"CorridorTracking-v0\", ...)`), the controller keyword "
+            "(`NMPCPolicy.from_env(env, ...)`, and `make_controller(name, env, ...)` which forwards "
+            "to it), the attribute of the controller's settings (`policy.settings`, "
+            "{py:class}`~controllers.nmpc_settings.NMPCSettings`; `solver.` is its "
+            "{py:class}`~controllers.solvers.SolverOptions`) and the command-line flag. "
+            "`tests/test_vocabulary.py` checks every entry against the code.\n\n"
+            "Two pairs that read alike are different concepts: the env's `horizon` is its preview "
+            "of the reference, the controller's `prediction_horizon` is N_p (at most the preview "
+            "minus the compensated delay); the env's `input_delay` is the plant's dead time, the "
+            "controller's `compensated_delay` is the one it is told and predicts through.\n\n"
+            + table(("concept", "meaning", "gym.make", "from_env / make_controller", "settings", "flag"),
+                    concepts)
+            + f"\n## Deprecated names\n\nEach still works in this release with a "
+            f"{{py:class}}`~corridor_env.deprecation.CorridorDeprecationWarning` (a flag: a warning on "
+            f"stderr) naming the new name, and is removed in {deprecation.REMOVAL} (CHANGELOG.md).\n\n"
+            + table(("where", "old name", "new name", "removed in"), aliases)
+            + "\n## Robot parameters\n\nEvery field of {py:class}`corridor_env.params.RobotParams` is "
+            "an env keyword (`gym.make(ID, mass=...)`), with its default and accepted range.\n\n"
+            + table(("name", "default", "range"), robot))
+
+
+def names_page(written: list[Path]) -> None:
+    """``reference/names.md`` (:func:`names_text`)."""
+    _write(DOCS / "reference" / "names.md", names_text(), written)
 
 
 # ------------------------------------------------------------------------------------ examples

@@ -19,8 +19,8 @@ def main(out: Path) -> int:
     if shutil.which("make") is None or shutil.which("cc") is None and shutil.which("gcc") is None:
         print("needs make and a C compiler")
         return 1
-    status = corridor_nmpc(["export-c", "--variant", "improved", "--out", str(out), "--horizon", "5",
-                            "--steps", "40"])
+    status = corridor_nmpc(["export-c", "--variant", "improved", "--out", str(out),
+                            "--prediction-horizon", "5", "--steps", "40"])
     if status != 0:
         return status
     subprocess.run(["make", "-s", "-C", str(out)], check=True)

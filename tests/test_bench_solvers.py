@@ -65,7 +65,7 @@ def test_warm_wall_max_leaves_out_the_cold_starts(tmp_path, monkeypatch):
     from controllers import NMPCPolicy
 
     env = gym.make("CorridorTracking-v0", scenario="recovery_line", n_samples=4)
-    pol = NMPCPolicy.from_env(env, variant="standard", horizon=4, compiled=False)
+    pol = NMPCPolicy.from_env(env, variant="standard", prediction_horizon=4, compiled=False)
     run = bench_solvers.Run()
     bench_solvers.run_loops(env, pol, [{"seed": 0}, {"seed": 1}], run)
     steps = len(run.e_lat[0])  # an episode of n_samples = 4 takes 3 steps

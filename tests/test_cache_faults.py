@@ -41,7 +41,8 @@ env.reset(seed=0)
 base = env.unwrapped
 out = {}
 for generate in ("solver", "functions"):
-    prob = NLPProblem(settings_from_env(env, "improved", horizon=4, compiled=True, generate=generate))
+    prob = NLPProblem(settings_from_env(env, "improved", prediction_horizon=4, compiled=True,
+                                        generate=generate))
     assert prob.compiled, "not compiled"
     states, torques = base.reference_window()
     P = np.concatenate([base.state, np.concatenate([states[:5], torques[:5]], axis=1).ravel()])
@@ -123,7 +124,8 @@ def _rebuild_saved_function(cache: Path) -> None:
     old = os.environ.get("CORRIDOR_NMPC_CACHE")
     os.environ["CORRIDOR_NMPC_CACHE"] = str(cache)
     try:
-        prob = NLPProblem(settings_from_env(env, "improved", horizon=4, compiled=True, generate="functions"))
+        prob = NLPProblem(settings_from_env(env, "improved", prediction_horizon=4, compiled=True,
+                                            generate="functions"))
     finally:
         if old is None:
             del os.environ["CORRIDOR_NMPC_CACHE"]

@@ -295,8 +295,8 @@ def test_help_texts_name_the_suites(capsys):
 
 # ---------------------------------------------------------------------------- export-c
 @pytest.mark.parametrize("argv, flag", [
-    (["--horizon", "1"], "--horizon"),
-    (["--horizon", "1001"], "--horizon"),
+    (["--prediction-horizon", "1"], "--prediction-horizon"),
+    (["--prediction-horizon", "1001"], "--prediction-horizon"),
     (["--steps", "100000"], "--steps"),
     (["--steps", "300", "--scenario", "lane_change"], "--steps"),
     (["--variant", "improved_footprint"], "--variant"),
@@ -319,7 +319,7 @@ def test_export_c_states_its_limits_and_offers_only_what_it_exports(capsys):
 
 def test_export_c_takes_a_horizon_beyond_the_default_preview(tmp_path):
     out = tmp_path / "exp"
-    assert main(["export-c", "--variant", "standard", "--horizon", "25", "--steps", "2",
+    assert main(["export-c", "--variant", "standard", "--prediction-horizon", "25", "--steps", "2",
                  "--out", str(out)]) == 0
     assert "#define NMPC_HORIZON 25" in (out / "nmpc_layout.h").read_text()
 

@@ -51,13 +51,15 @@ def closed_loop(policy: NMPCPolicy, scenario: str = "recovery_line", steps: int 
 def test_generated_solver_gives_the_closed_loop_of_sqpmethod(shared_cache, monkeypatch, solver):
     monkeypatch.setenv(CACHE_ENV, str(shared_cache))
     env = gym.make("CorridorTracking-v0", scenario="recovery_line")
-    gen = NMPCPolicy.from_env(env, variant="improved", solver=solver, horizon=HORIZON, compiled=True)
+    gen = NMPCPolicy.from_env(env, variant="improved", solver=solver, prediction_horizon=HORIZON,
+                              compiled=True)
     assert gen.problem.compiled
     if solver == "rti":  # the preparation/feedback split, compiled (controllers.rti)
         assert gen.problem.rti.compiled and isinstance(gen.problem.step, RTIStep)
     else:
         assert isinstance(gen.problem.step, GeneratedStep)
-    plain = NMPCPolicy.from_env(env, variant="improved", solver=solver, horizon=HORIZON, compiled=False)
+    plain = NMPCPolicy.from_env(env, variant="improved", solver=solver, prediction_horizon=HORIZON,
+                                compiled=False)
     a_gen, s_gen = closed_loop(gen)
     a_plain, s_plain = closed_loop(plain)
     np.testing.assert_allclose(a_gen, a_plain, rtol=0, atol=1e-9)
@@ -67,7 +69,8 @@ def test_generated_solver_gives_the_closed_loop_of_sqpmethod(shared_cache, monke
     assert gen.last_info["iterations"] == (1 if solver == "rti" else 0)
     # a second controller in the process loads the same library (not built again) and
     # interleaved with the first gives the same numbers (the library's memory is set up per call)
-    again = NMPCPolicy.from_env(env, variant="improved", solver=solver, horizon=HORIZON, compiled=True)
+    again = NMPCPolicy.from_env(env, variant="improved", solver=solver, prediction_horizon=HORIZON,
+                                compiled=True)
     assert not again.problem.built and again.problem.cache_file == gen.problem.cache_file
     gen.reset()
     env2 = gym.make("CorridorTracking-v0", scenario="recovery_line")
@@ -106,11 +109,12 @@ def test_hot_started_daqp_gives_the_cold_solution_from_any_dual_guess(shared_cac
     generated solver gives the cold-started one's solution."""
     monkeypatch.setenv(CACHE_ENV, str(shared_cache))
     env = gym.make("CorridorTracking-v0", scenario="recovery_line")
-    hot = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=True)
-    cold = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=True, hot_start=False)
+    hot = NMPCPolicy.from_env(env, variant="improved", prediction_horizon=HORIZON, compiled=True)
+    cold = NMPCPolicy.from_env(env, variant="improved", prediction_horizon=HORIZON, compiled=True,
+                               hot_start=False)
     assert hot.problem.cache_file != cold.problem.cache_file
     # the patch applies to the C that CasADi generates for the policy (not only to a sample)
-    plain = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=False)
+    plain = NMPCPolicy.from_env(env, variant="improved", prediction_horizon=HORIZON, compiled=False)
     source = codegen.generate_source(plain.problem.checked_step(plain.problem.step.function),
                                      tmp_path / "src")
     assert "corridor_hot_sense(d_qp->lam_x0" in source.read_text()
@@ -141,8 +145,9 @@ def test_the_projects_daqp_gives_casadis_numbers_bitwise(shared_cache, monkeypat
     byte for byte from random primal and dual guesses (wrong working sets included)."""
     monkeypatch.setenv(CACHE_ENV, str(shared_cache))
     env = gym.make("CorridorTracking-v0", scenario="recovery_line")
-    ours = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=True)
-    ref = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=True, daqp="casadi")
+    ours = NMPCPolicy.from_env(env, variant="improved", prediction_horizon=HORIZON, compiled=True)
+    ref = NMPCPolicy.from_env(env, variant="improved", prediction_horizon=HORIZON, compiled=True,
+                              daqp="casadi")
     assert ours.settings.solver.daqp == "project" and ref.settings.solver.daqp == "casadi"
     assert ours.problem.cache_file != ref.problem.cache_file
     a_ours, s_ours = closed_loop(ours)
@@ -187,7 +192,7 @@ def test_generated_status_is_the_kkt_check_and_can_fail(shared_cache, monkeypatc
     monkeypatch.setenv(CACHE_ENV, str(shared_cache))
     env = gym.make("CorridorTracking-v0", scenario="recovery_line")
     env.reset(seed=0)
-    pol = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=True, max_iter=1,
+    pol = NMPCPolicy.from_env(env, variant="improved", prediction_horizon=HORIZON, compiled=True, max_iter=1,
                               tol=1e-12)
     prob = pol.problem
     P = params_vector(prob, env.unwrapped)
@@ -215,7 +220,7 @@ def test_export_c_builds_without_python_and_replays_the_episode(tmp_path, solver
 
     out = tmp_path / "nmpc"
     assert main(["export-c", "--variant", "improved", "--solver", solver, "--out", str(out),
-                 "--horizon", str(HORIZON), "--steps", "60"]) == 0
+                 "--prediction-horizon", str(HORIZON), "--steps", "60"]) == 0
     names = ["Makefile", "README.md", "nmpc_layout.h", "nmpc_api.c", "nmpc_api.h", "nmpc_step_gen.c",
              "example.c", "replay.c", "episode.txt", "include/daqp/api.h", "daqp/src/utils.c", "daqp/LICENSE"]
     if solver == "rti":
@@ -275,7 +280,7 @@ from controllers.nlp import GeneratedStep
 from controllers.nmpc import NMPCPolicy
 from controllers.rti import RTIStep
 env = gym.make("CorridorTracking-v0", scenario="recovery_line")
-pol = NMPCPolicy.from_env(env, variant="standard", horizon=4, compiled=True)
+pol = NMPCPolicy.from_env(env, variant="standard", prediction_horizon=4, compiled=True)
 assert isinstance(pol.problem.step, GeneratedStep)
 print(pol.problem.cache_file, pol.problem.built)
 """
@@ -302,7 +307,7 @@ def test_the_generated_solvers_of_a_cache_share_one_daqp_library(tmp_path):
     path, built, _ = build()
     libs = sorted(tmp_path.glob("libcorridor_daqp_*.so"))
     assert built and len(libs) == 1
-    assert libs[0].name == codegen.daqp_library_name(SolverOptions().c_compiler)
+    assert libs[0].name == codegen.daqp_library_name(SolverOptions().resolved_compiler)
     needed = subprocess.run(["ldd", str(path)], capture_output=True, text=True).stdout
     assert f"{libs[0].name} => {libs[0]}" in needed and "casadi/libdaqp" not in needed
     path2, built2, _ = build("standard")
@@ -337,7 +342,7 @@ def test_casadi_is_a_version_the_patches_are_tested_on_and_they_apply(tmp_path):
     pins = [d for d in project["project"]["dependencies"] if d.startswith("casadi")]
     assert pins == [f"casadi=={v}" for v in codegen.CASADI_VERSIONS]
     env = gym.make("CorridorTracking-v0", scenario="recovery_line")
-    plain = NMPCPolicy.from_env(env, variant="improved", horizon=HORIZON, compiled=False)
+    plain = NMPCPolicy.from_env(env, variant="improved", prediction_horizon=HORIZON, compiled=False)
     text = plain.problem.checked_step(plain.problem.step.function)
     source = codegen.generate_source(text, tmp_path).read_text()
     assert codegen.THREAD_SAFE_MARK in source and "static CORRIDOR_THREAD_LOCAL" in source

@@ -1,4 +1,4 @@
-"""Dead-time compensation of the NMPC (``input_delay``): validation, the pending-input memory,
+"""Dead-time compensation of the NMPC (``compensated_delay``): validation, the pending-input memory,
 and the closed loop on a delayed plant against the delay-free one."""
 
 import numpy as np
@@ -36,8 +36,8 @@ def test_delay_aware_closed_loop_equals_the_delay_free_one_shifted(scenario):
     d = 3
     env_d = CorridorTrackingEnv(scenario, n_samples=80, input_delay=d, horizon=20 + d)
     env_0 = CorridorTrackingEnv(scenario, n_samples=80)
-    aware = NMPCPolicy.from_env(env_d, variant="improved", input_delay=d)
-    assert aware.settings.horizon == 20 and aware.input_delay == d
+    aware = NMPCPolicy.from_env(env_d, variant="improved", compensated_delay=d)
+    assert aware.settings.prediction_horizon == 20 and aware.compensated_delay == d
     a = run_episode(env_d, aware, options=START)
     b = run_episode(env_0, ZeroThen(NMPCPolicy.from_env(env_0, variant="improved"), d), options=START)
     # the observation is float32: the predicted state differs from the true one by rounding only
@@ -50,8 +50,8 @@ def test_delay_aware_closed_loop_equals_the_delay_free_one_shifted(scenario):
 
 def test_pending_inputs_are_the_last_commands_and_reset():
     env = CorridorTrackingEnv("recovery_line", n_samples=30, input_delay=2, horizon=22)
-    pol = NMPCPolicy.from_env(env, variant="standard", input_delay="env")
-    assert pol.input_delay == 2
+    pol = NMPCPolicy.from_env(env, variant="standard", compensated_delay="env")
+    assert pol.compensated_delay == 2
     obs, _ = env.reset(options=START)
     assert np.array_equal(pol.pending_inputs(), np.zeros((2, 2)))
     sent = []
@@ -75,40 +75,40 @@ def test_pending_inputs_are_the_last_commands_and_reset():
 
 def test_zero_delay_is_the_plain_controller():
     env = CorridorTrackingEnv("recovery_line", n_samples=20)
-    a = run_episode(env, NMPCPolicy.from_env(env, variant="improved", input_delay=0), options=START)
+    a = run_episode(env, NMPCPolicy.from_env(env, variant="improved", compensated_delay=0), options=START)
     b = run_episode(env, NMPCPolicy.from_env(env, variant="improved"), options=START)
     assert np.array_equal(a.log.action, b.log.action)
 
 
 @pytest.mark.parametrize("bad", [-1, 1.5, 2.0, True, False, None, "2", "plant"])
-def test_bad_input_delay_is_a_value_error_naming_it(bad):
+def test_bad_compensated_delay_is_a_value_error_naming_it(bad):
     env = CorridorTrackingEnv("recovery_line", n_samples=10, horizon=23)
-    with pytest.raises(ValueError, match="input_delay"):
-        NMPCPolicy.from_env(env, variant="improved", input_delay=bad)
+    with pytest.raises(ValueError, match="compensated_delay"):
+        NMPCPolicy.from_env(env, variant="improved", compensated_delay=bad)
 
 
-def test_input_delay_too_large_for_the_preview():
+def test_compensated_delay_too_large_for_the_preview():
     env = CorridorTrackingEnv("recovery_line", n_samples=10)            # preview horizon 20
-    with pytest.raises(ValueError, match="input_delay"):
-        NMPCPolicy.from_env(env, variant="improved", input_delay=19)    # would leave N_p = 1
-    with pytest.raises(ValueError, match="input_delay"):
-        NMPCPolicy.from_env(env, variant="improved", input_delay=1, horizon=20)
-    assert NMPCPolicy.from_env(env, variant="improved", input_delay=3).settings.horizon == 17
+    with pytest.raises(ValueError, match="compensated_delay"):
+        NMPCPolicy.from_env(env, variant="improved", compensated_delay=19)    # would leave N_p = 1
+    with pytest.raises(ValueError, match="compensated_delay"):
+        NMPCPolicy.from_env(env, variant="improved", compensated_delay=1, prediction_horizon=20)
+    assert NMPCPolicy.from_env(env, variant="improved", compensated_delay=3).settings.prediction_horizon == 17
     from controllers.nmpc_settings import settings_from_env
 
-    with pytest.raises(ValueError, match="input_delay"):
-        NMPCPolicy(settings_from_env(env, "improved"), obs_horizon=20, input_delay=1)
+    with pytest.raises(ValueError, match="compensated_delay"):
+        NMPCPolicy(settings_from_env(env, "improved"), obs_horizon=20, compensated_delay=1)
 
 
-def test_input_delay_from_the_env():
+def test_compensated_delay_from_the_env():
     env = CorridorTrackingEnv("recovery_line", n_samples=10, input_delay=3, horizon=23)
-    assert NMPCPolicy.from_env(env, input_delay="env").input_delay == 3
-    assert NMPCPolicy.from_env(env).input_delay == 0                    # opt-in: the default is none
+    assert NMPCPolicy.from_env(env, compensated_delay="env").compensated_delay == 3
+    assert NMPCPolicy.from_env(env).compensated_delay == 0                    # opt-in: the default is none
     assert NMPCPolicy.from_env(CorridorTrackingEnv("recovery_line", n_samples=10),
-                               input_delay="env").input_delay == 0
+                               compensated_delay="env").compensated_delay == 0
     ranged = CorridorTrackingEnv("recovery_line", n_samples=10, input_delay=(1, 3), horizon=23)
-    with pytest.raises(ValueError, match="input_delay"):
-        NMPCPolicy.from_env(ranged, input_delay="env")
+    with pytest.raises(ValueError, match="fixed input_delay"):
+        NMPCPolicy.from_env(ranged, compensated_delay="env")
 
 
 def test_delay_study_document_and_tables():

@@ -49,15 +49,15 @@ def test_a_new_constraint_block_is_a_class_and_a_record():
     capped = dataclasses.replace(VARIANTS["improved"], name="improved_capped", paper=False,
                                  blocks=(SpeedCap,))
     env = gym.make("CorridorTracking-v0", scenario="recovery_line")
-    base = NLPProblem(settings_from_env(env, "improved", horizon=HORIZON, compiled=False))
-    prob = NLPProblem(settings_from_env(env, capped, horizon=HORIZON, compiled=False))
+    base = NLPProblem(settings_from_env(env, "improved", prediction_horizon=HORIZON, compiled=False))
+    prob = NLPProblem(settings_from_env(env, capped, prediction_horizon=HORIZON, compiled=False))
     f = prob.formulation
     assert [b.name for b in f.blocks] == ["centre_soft", "speed_cap"]
     assert prob.n_w == base.n_w + HORIZON and prob.n_g == base.n_g + HORIZON
     assert [b.name for b in f.w_layout.blocks] == ["tau", "S", "S_v"]
     # per step: the centre's two rows, then the cap's (time-major: one shift for all)
     assert list(prob.ubg[:3]) == [0.05, 0.05, V_MAX] and f.g_layout.block("corridor").dim == 3
-    pol = NMPCPolicy.from_env(env, variant=capped, horizon=HORIZON, compiled=False)
+    pol = NMPCPolicy.from_env(env, variant=capped, prediction_horizon=HORIZON, compiled=False)
     obs, _ = env.reset(seed=0)
     for _ in range(30):
         obs, *_ = env.step(pol.predict(obs)[0])
@@ -79,7 +79,7 @@ class CappedSQP(modes.SQPMode):
 def test_a_new_solver_mode_is_a_class_and_its_entry(monkeypatch):
     monkeypatch.setitem(modes.MODES, CappedSQP.name, CappedSQP())
     env = gym.make("CorridorTracking-v0", scenario="recovery_line")
-    pol = NMPCPolicy.from_env(env, solver="sqp_capped", horizon=HORIZON, compiled=False)
+    pol = NMPCPolicy.from_env(env, solver="sqp_capped", prediction_horizon=HORIZON, compiled=False)
     assert pol.mode.name == "sqp_capped" and pol.settings.solver.max_iter == 2
     assert pol.settings.solver.casadi_options()["max_iter"] == 2
     obs, _ = env.reset(seed=0)

@@ -223,13 +223,13 @@ def test_improved_footprint_nlp_layout():
     """Centre rows and body rows, each with their own slack; the body slack's exact penalty."""
     from controllers.nlp import BODY_EDGE_POINTS, BODY_LAMBDA_LIN, FOOTPRINT_SMOOTHING, NLPProblem
     from controllers.nmpc_settings import settings_from_env
-    from corridor_env.costs import EXTRA_VARIANTS, NMPC_VARIANTS
+    from corridor_env.costs import EXTRA_VARIANTS, VARIANT_NAMES
 
-    assert "improved_footprint" in EXTRA_VARIANTS and "improved_footprint" in NMPC_VARIANTS
+    assert "improved_footprint" in EXTRA_VARIANTS and "improved_footprint" in VARIANT_NAMES
     env = CorridorTrackingEnv("recovery_line", n_samples=10)
     s = settings_from_env(env, "improved_footprint", shooting="single")  # the layout without states
     prob = NLPProblem(s)
-    N = s.horizon
+    N = s.prediction_horizon
     assert prob.n_w == 2 * N + 2 * N and prob.n_g == 4 * N
     assert np.allclose(prob.ubg, [P.d_safe, P.d_safe, P.aisle_width / 2, P.aisle_width / 2] * N)
     assert prob.body_penalty.lambda_lin == BODY_LAMBDA_LIN

@@ -229,8 +229,8 @@ def line():
     env = gym.make(ENV, scenario="recovery_line", initial_lateral_error=0.0, initial_heading_error=0.0)
     obs, _ = env.reset(seed=0)
     settings = settings_from_env(env, "improved")
-    P = plan_parameters(obs, settings.horizon)
-    feedforward = P[5:].reshape(-1, 7)[:settings.horizon, 5:].copy()
+    P = plan_parameters(obs, settings.prediction_horizon)
+    feedforward = P[5:].reshape(-1, 7)[:settings.prediction_horizon, 5:].copy()
     return env, obs, settings, P, feedforward
 
 
@@ -259,8 +259,8 @@ def test_plan_check_accepts_a_good_sequence_and_rejects_crafted_ones(line):
 def test_plan_check_excess_may_shrink_but_never_grow(line):
     env, _, settings, _, _ = line
     obs, _ = env.reset(seed=0, options={"initial_lateral_error": 0.08, "initial_heading_error": 0.0})
-    P = plan_parameters(obs, settings.horizon)
-    ff = P[5:].reshape(-1, 7)[:settings.horizon, 5:]
+    P = plan_parameters(obs, settings.prediction_horizon)
+    ff = P[5:].reshape(-1, 7)[:settings.prediction_horizon, 5:]
     check = PlanChecker(settings)
     back = check.check(P, ff + np.array([-8.0, 8.0]))  # turning right, towards the path
     assert back.slack[1] > 0 and back.ok, back.slack

@@ -17,7 +17,7 @@ import corridor_env  # noqa: F401
 from controllers import NMPCPolicy, settings_from_env
 from controllers.nlp import NLPProblem, _shift_index
 from controllers.status import Status
-from corridor_env.costs import HARDWARE, SIMULATION, SOFT_VARIANTS, VARIANTS
+from corridor_env.costs import HARDWARE, PAPER_VARIANTS, SIMULATION, SOFT_VARIANTS
 
 _CACHE: dict = {}
 
@@ -40,7 +40,7 @@ def policy(variant: str, scenario: str = "recovery_line", solver: str = "sqp") -
 def test_variants_differ_only_in_penalty():
     env = make_env()
     base = settings_from_env(env, "soft_fixed")
-    for v in VARIANTS:
+    for v in PAPER_VARIANTS:
         s = settings_from_env(env, v)
         assert s.penalty == SIMULATION.penalty(v)
         assert dataclasses.replace(s, variant="soft_fixed", penalty=base.penalty,
@@ -74,17 +74,17 @@ def test_from_env_uses_env_model_horizon_and_parameter_set():
     env = make_env("hardware_line", horizon=12)
     s = NMPCPolicy.from_env(env, variant="improved").settings
     assert s.params == env.unwrapped.params and s.params.torque_limit == 5.0
-    assert s.horizon == 12
+    assert s.prediction_horizon == 12
     assert s.weights == HARDWARE.weights and s.penalty == HARDWARE.penalty("improved")
     assert s.parameter_set == "hardware"
 
 
 def test_overrides_and_bad_input():
     env = make_env()
-    pol = NMPCPolicy.from_env(env, variant="improved", horizon=8, Q=(1, 2, 3, 4, 5), gamma=7.0,
+    pol = NMPCPolicy.from_env(env, variant="improved", prediction_horizon=8, Q=(1, 2, 3, 4, 5), gamma=7.0,
                               shooting="single", solver="ipopt", max_iter=50)
     s = pol.settings
-    assert s.horizon == 8 and s.weights.Q == (1, 2, 3, 4, 5) and s.penalty.gamma == 7.0
+    assert s.prediction_horizon == 8 and s.weights.Q == (1, 2, 3, 4, 5) and s.penalty.gamma == 7.0
     assert s.shooting == "single" and s.solver.name == "ipopt" and s.solver.max_iter == 50
     obs, _ = env.reset()
     action, _ = pol.predict(obs)  # parses a 20-step observation with an 8-step horizon
@@ -92,7 +92,7 @@ def test_overrides_and_bad_input():
     with pytest.raises(ValueError, match="unknown_weight"):
         NMPCPolicy.from_env(env, unknown_weight=1.0)
     with pytest.raises(ValueError, match="horizon"):
-        NMPCPolicy.from_env(env, horizon=21)
+        NMPCPolicy.from_env(env, prediction_horizon=21)
     with pytest.raises(ValueError, match="Q"):
         NMPCPolicy.from_env(env, Q=(1, 2))
     with pytest.raises(ValueError, match="gamma"):
@@ -103,21 +103,22 @@ def test_overrides_and_bad_input():
         NMPCPolicy.from_env(env, variant="fancy")
     with pytest.raises(ValueError, match="solver"):
         NMPCPolicy.from_env(env, solver="snopt")
-    with pytest.raises(ValueError, match="qpsol"):
-        NMPCPolicy.from_env(env, qpsol="osqp")
+    with pytest.raises(ValueError, match="qp_solver"):
+        NMPCPolicy.from_env(env, qp_solver="osqp")
     for bad in ("mine", None, 1):
         with pytest.raises(ValueError, match="daqp"):
             NMPCPolicy.from_env(env, daqp=bad)
-    with pytest.raises(ValueError, match="jit"):
-        NMPCPolicy.from_env(env, jit="yes")
+    with pytest.raises(ValueError, match="compiled"):
+        NMPCPolicy.from_env(env, compiled="yes")
     for bad in (True, "1e-6", None):  # booleans are not numbers here
         with pytest.raises(ValueError, match="tol"):
             NMPCPolicy.from_env(env, tol=bad)
     with pytest.raises(ValueError, match="max_iter"):
         NMPCPolicy.from_env(env, max_iter=True)
     with pytest.raises(ValueError, match="horizon"):
-        NMPCPolicy.from_env(env, horizon=True)
-    assert NMPCPolicy.from_env(env, shooting="multiple").settings.solver.qp_solver("multiple") == "qrqp"
+        NMPCPolicy.from_env(env, prediction_horizon=True)
+    assert NMPCPolicy.from_env(env,
+                               shooting="multiple").settings.solver.resolve_qp_solver("multiple") == "qrqp"
     with pytest.raises(ValueError, match="obs_frame"):
         NMPCPolicy.from_env(make_env(obs_frame="robot"))
     with pytest.raises(ValueError, match="observation"):
@@ -166,7 +167,7 @@ def test_warm_start_is_the_solution_shifted_in_time(shooting):
     obs, _ = env.reset()
     for _ in range(3):
         obs, *_ = env.step(pol.predict(obs)[0])
-    prob, N = pol.problem, pol.settings.horizon
+    prob, N = pol.problem, pol.settings.prediction_horizon
     P = np.zeros(prob.n_p)
     P[2:5] = obs[:3]
     P[5:] = obs[6:]
@@ -289,7 +290,7 @@ def test_every_predicted_input_within_bounds_all_variants():
     for scenario in ("recovery_line", "hardware_circle"):
         env = make_env(scenario, n_samples=15)
         limit = env.unwrapped.params.torque_limit
-        for variant in VARIANTS:
+        for variant in PAPER_VARIANTS:
             pol = policy(variant, scenario)
             obs, _ = env.reset(options={"initial_heading_error": 0.3})
             done = False

@@ -47,7 +47,8 @@ def test_compiled_once_then_loaded_from_the_cache_for_every_parameter_set(tmp_pa
     """Both compiled forms: the generated whole solver (default) and the compiled NLP functions."""
     monkeypatch.setenv(CACHE_ENV, str(tmp_path))
     env, base = setup()
-    settings = settings_from_env(env, "improved", horizon=HORIZON, compiled=True, generate=generate)
+    settings = settings_from_env(env, "improved", prediction_horizon=HORIZON, compiled=True,
+                                 generate=generate)
     with caplog.at_level(logging.WARNING, logger="controllers.nlp"):
         first = NLPProblem(settings)
     assert "compiling the improved sqp solver" in caplog.text  # said on the console (a warning)
@@ -57,7 +58,7 @@ def test_compiled_once_then_loaded_from_the_cache_for_every_parameter_set(tmp_pa
     second = NLPProblem(settings)
     assert second.compiled and not second.built  # loaded, not compiled again
     assert second.cache_file == first.cache_file
-    plain = NLPProblem(settings_from_env(env, "improved", horizon=HORIZON, compiled=False))
+    plain = NLPProblem(settings_from_env(env, "improved", prediction_horizon=HORIZON, compiled=False))
     assert not plain.compiled and plain.cache_file is None
     P = params_vector(plain, base)
     ref = solve(plain, P)
@@ -88,7 +89,7 @@ def test_compiled_once_then_loaded_from_the_cache_for_every_parameter_set(tmp_pa
 def test_per_call_torque_bounds_use_the_same_artifact(tmp_path, monkeypatch):
     monkeypatch.setenv(CACHE_ENV, str(tmp_path))
     env, base = setup()
-    prob = NLPProblem(settings_from_env(env, "improved", horizon=HORIZON, compiled=True))
+    prob = NLPProblem(settings_from_env(env, "improved", prediction_horizon=HORIZON, compiled=True))
     P = params_vector(prob, base)
     nominal, before = prob.torque_bounds(), solve(prob, P)
     prob.set_torque_bounds([-3.0, -4.0], [2.0, 5.0])
@@ -96,7 +97,7 @@ def test_per_call_torque_bounds_use_the_same_artifact(tmp_path, monkeypatch):
     assert np.all(tau[:, 0] >= -3.0 - 1e-9) and np.all(tau[:, 0] <= 2.0 + 1e-9)
     assert np.all(tau[:, 1] >= -4.0 - 1e-9) and np.all(tau[:, 1] <= 5.0 + 1e-9)
     assert np.isclose(np.abs(tau).max(), 5.0) or np.any(np.isclose(tau, 2.0)) or np.any(np.isclose(tau, -3.0))
-    plain = NLPProblem(settings_from_env(env, "improved", horizon=HORIZON, compiled=False))
+    plain = NLPProblem(settings_from_env(env, "improved", prediction_horizon=HORIZON, compiled=False))
     plain.set_torque_bounds([-3.0, -4.0], [2.0, 5.0])
     np.testing.assert_allclose(solve(prob, P), solve(plain, P), rtol=1e-9, atol=1e-9)
     with pytest.raises(ValueError, match="torque bounds"):
@@ -119,7 +120,7 @@ from controllers.nlp import NLPProblem
 from controllers.nmpc_settings import settings_from_env
 from controllers.solvers import SolverOptions
 env = gym.make("CorridorTracking-v0", scenario="recovery_line")
-prob = NLPProblem(settings_from_env(env, "improved", horizon=4, compiled=True))
+prob = NLPProblem(settings_from_env(env, "improved", prediction_horizon=4, compiled=True))
 assert prob.compiled, "not compiled"
 print("built" if prob.built else "loaded")
 """
@@ -151,7 +152,7 @@ def test_a_cache_writable_by_others_is_refused(tmp_path, monkeypatch, caplog):
     monkeypatch.setenv(CACHE_ENV, str(cache))
     env, base = setup()
     with caplog.at_level(logging.WARNING, logger="controllers.nlp"):
-        prob = NLPProblem(settings_from_env(env, "improved", horizon=HORIZON, compiled=True))
+        prob = NLPProblem(settings_from_env(env, "improved", prediction_horizon=HORIZON, compiled=True))
     assert not prob.compiled and prob.cache_file is None
     assert "writable by other users" in caplog.text
     assert list(cache.iterdir()) == []
@@ -160,14 +161,14 @@ def test_a_cache_writable_by_others_is_refused(tmp_path, monkeypatch, caplog):
 def test_missing_compiler_falls_back_to_uncompiled(tmp_path, monkeypatch, caplog):
     monkeypatch.setenv(CACHE_ENV, str(tmp_path))
     env, base = setup()
-    settings = settings_from_env(env, "improved", horizon=HORIZON, compiled=True,
+    settings = settings_from_env(env, "improved", prediction_horizon=HORIZON, compiled=True,
                                  compiler=str(tmp_path / "no-such-cc"))
     with caplog.at_level(logging.WARNING, logger="controllers.nlp"):
         prob = NLPProblem(settings)
     assert not prob.compiled and prob.solver is not None and prob.cache_file is None
     assert "not found" in caplog.text
     assert not cache_entries(tmp_path)
-    plain = NLPProblem(settings_from_env(env, "improved", horizon=HORIZON, compiled=False))
+    plain = NLPProblem(settings_from_env(env, "improved", prediction_horizon=HORIZON, compiled=False))
     P = params_vector(plain, base)
     np.testing.assert_allclose(solve(prob, P), solve(plain, P), rtol=0, atol=0)
 

@@ -13,7 +13,7 @@ import corridor_env  # noqa: F401
 from controllers import NMPCPolicy
 from controllers.nlp import HESSIAN_AUGMENTATION
 from controllers.solvers import DEADLINE_FRACTION
-from corridor_env.costs import VARIANTS
+from corridor_env.costs import PAPER_VARIANTS
 from corridor_env.dynamics import ACTION_DIM
 from corridor_env.runner import run_episode
 
@@ -33,7 +33,7 @@ def test_default_solver_reaches_ipopt_optimum(scenario, shooting):
     closed loop: the default reaches IPOPT's optimum (inputs and objective) at every step."""
     env = make_env(scenario)
     limit = env.unwrapped.params.torque_limit
-    for variant in VARIANTS:
+    for variant in PAPER_VARIANTS:
         sqp = NMPCPolicy.from_env(env, variant=variant, shooting=shooting)
         ipo = NMPCPolicy.from_env(env, variant=variant, solver="ipopt", shooting=shooting)
         obs, _ = env.reset(options={"initial_lateral_error": 0.04, "initial_heading_error": 0.08})
@@ -64,7 +64,7 @@ def test_default_solver_reaches_ipopt_optimum(scenario, shooting):
 
 @pytest.mark.parametrize("scenario", ["recovery_line", "recovery_circle"])
 def test_default_and_ipopt_same_closed_loop(scenario):
-    for variant in VARIANTS:
+    for variant in PAPER_VARIANTS:
         runs = {}
         for solver in ("sqp", "ipopt"):
             env = make_env(scenario, n_samples=N_SAMPLES)
@@ -283,21 +283,21 @@ def test_deadline_is_opt_in_and_bad_solver_options():
     env = make_env("recovery_line")
     dt = env.unwrapped.params.dt
     assert NMPCPolicy.from_env(env).settings.solver.deadline_s is None  # evaluation: none
-    assert NMPCPolicy.from_env(env, realtime=True).settings.solver.deadline_s == pytest.approx(
+    assert NMPCPolicy.from_env(env, deadline_s="variant").settings.solver.deadline_s == pytest.approx(
         DEADLINE_FRACTION * dt)
     assert NMPCPolicy.from_env(env, solver="ipopt").settings.solver.deadline_s is None
     with pytest.raises(ValueError, match="deadline"):
-        NMPCPolicy.from_env(env, variant="footprint", realtime=True)  # no default deadline
+        NMPCPolicy.from_env(env, variant="footprint", deadline_s="variant")  # no default deadline
     assert NMPCPolicy.from_env(env, variant="footprint", deadline_s=0.03).settings.solver.deadline_s == 0.03
     assert NMPCPolicy.from_env(env, solver="rti").settings.solver.max_iter == 1
     for bad in (0.0, -1.0, "20ms", float("nan")):
         with pytest.raises(ValueError, match="deadline_s"):
             NMPCPolicy.from_env(env, deadline_s=bad)
-    with pytest.raises(ValueError, match="realtime"):
+    with pytest.warns(DeprecationWarning, match="realtime"), pytest.raises(ValueError, match="realtime"):
         NMPCPolicy.from_env(env, realtime="yes")
     with pytest.raises(ValueError, match="max_iter"):
         NMPCPolicy.from_env(env, solver="rti", max_iter=3)
     with pytest.raises(ValueError, match="compiled"):
         NMPCPolicy.from_env(env, compiled="yes")
-    with pytest.raises(ValueError, match="jit"):
-        NMPCPolicy.from_env(env, jit=True, compiled=True)
+    with pytest.warns(DeprecationWarning, match="jit"), pytest.raises(ValueError, match="jit"):
+        NMPCPolicy.from_env(env, compiled=True, jit=True)

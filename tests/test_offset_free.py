@@ -135,12 +135,12 @@ def test_composes_with_dead_time_compensation():
     estimator is fed the torque leaving the delay buffer."""
     kw = {**LINE, **BIAS, "input_delay": 2, "horizon": 22}
     env = CorridorTrackingEnv("recovery_line", n_samples=160, **kw)
-    pol = NMPCPolicy.from_env(env, variant="improved", input_delay="env", offset_free=True)
-    assert pol.input_delay == 2 and pol.settings.horizon == 20
+    pol = NMPCPolicy.from_env(env, variant="improved", compensated_delay="env", offset_free=True)
+    assert pol.compensated_delay == 2 and pol.settings.prediction_horizon == 20
     res = run_episode(env, pol, seed=0)
     assert res.metrics["latP95"] <= 0.02 and res.metrics["viol_pct"] <= 5.0
     assert np.allclose(res.log.policy_info[-1]["disturbance"], [3.0, -3.0], atol=0.05)
-    plain = run_episode(env, NMPCPolicy.from_env(env, variant="improved", input_delay="env"), seed=0)
+    plain = run_episode(env, NMPCPolicy.from_env(env, variant="improved", compensated_delay="env"), seed=0)
     assert plain.metrics["viol_pct"] > 50.0
 
 

@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import importlib
 import sys
-import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
+import controllers
 import corridor_env
 from controllers import registry
 from controllers.base import Controller, StatelessController, unbatch
@@ -133,6 +134,8 @@ def test_old_plumbing_module_warns_and_forwards():
     api = importlib.import_module("controllers._api")
     with pytest.warns(DeprecationWarning, match="controllers.base.unbatch"):
         assert api.finish is unbatch
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        exec("from controllers._api import as_batch", {"__name__": "controllers.nmpc"})  # the package's own
+    # the package's own modules import controllers.base (the whole suite fails on any warning
+    # of a deprecated name the project uses itself, pyproject.toml's filterwarnings)
+    root = Path(controllers.__file__).parent
+    users = [p.name for p in root.glob("*.py") if "controllers._api" in p.read_text() and p.name != "_api.py"]
+    assert not users

@@ -26,7 +26,7 @@ def test_short_study_writes_the_schema(tmp_path, monkeypatch):
     assert code == 0
     tables = json.loads((out / "tables.json").read_text())
     assert list(tables) == ["recovery_line", "multi_ic_circle"]
-    assert list(tables["recovery_line"]) == list(corridor_env.VARIANTS)
+    assert list(tables["recovery_line"]) == list(corridor_env.PAPER_VARIANTS)
     # The hard corridor is infeasible from e_lat,0 = 0.10 m > d_safe: the paper's N/A.
     assert tables["recovery_line"]["hard"] is None
     assert tables["multi_ic_circle"]["hard"] is None  # every multi-IC start has |e_lat,0| > d_safe

@@ -38,7 +38,7 @@ def _parameters(env) -> np.ndarray:
 def _problems(variant: str, compiled: bool, scenario: str = "recovery_line"):
     env = gym.make("CorridorTracking-v0", scenario=scenario)
     env.reset(seed=0)
-    s = settings_from_env(env, variant, solver="rti", horizon=HORIZON, compiled=compiled)
+    s = settings_from_env(env, variant, solver="rti", prediction_horizon=HORIZON, compiled=compiled)
     split = NLPProblem(s)
     assert split.rti is not None and split.rti.compiled == compiled
     # one sqpmethod iteration from the same guess, uncompiled: the full real-time iteration
@@ -171,7 +171,7 @@ def test_manual_preparation_gives_the_automatic_closed_loop(cache, monkeypatch, 
 
 def test_prepare_is_a_no_op_for_other_solvers_and_preparation_is_checked():
     env = gym.make("CorridorTracking-v0")
-    pol = NMPCPolicy.from_env(env, horizon=HORIZON, compiled=False)
+    pol = NMPCPolicy.from_env(env, prediction_horizon=HORIZON, compiled=False)
     obs, _ = env.reset(seed=0)
     pol.predict(obs)
     pol.prepare()  # nothing pending, nothing to do
@@ -179,7 +179,7 @@ def test_prepare_is_a_no_op_for_other_solvers_and_preparation_is_checked():
     with pytest.raises(ValueError, match="preparation"):
         NMPCPolicy.from_env(env, solver="rti", preparation="later")
     # multiple shooting keeps sqpmethod's full real-time iteration
-    body = NMPCPolicy.from_env(env, variant="improved_footprint", solver="rti", horizon=HORIZON,
+    body = NMPCPolicy.from_env(env, variant="improved_footprint", solver="rti", prediction_horizon=HORIZON,
                                compiled=False)
     assert body.problem.rti is None
     body.predict(obs)

@@ -39,8 +39,8 @@ TOY = Variant("toy_linear", CentreRows.SOFT, penalty=costs.SlackPenalty(rho_base
 
 
 def test_names_agree_with_the_env_layer_list():
-    assert tuple(VARIANTS) == costs.NMPC_VARIANTS
-    assert PAPER_VARIANTS == costs.VARIANTS
+    assert tuple(VARIANTS) == costs.VARIANT_NAMES
+    assert PAPER_VARIANTS == costs.PAPER_VARIANTS
     assert EXTRA_VARIANTS == costs.EXTRA_VARIANTS
     assert SOFT_VARIANTS == costs.SOFT_VARIANTS
     assert all(VARIANTS[n].paper for n in PAPER_VARIANTS)
