@@ -15,7 +15,8 @@ from corridor_env.deprecation import register, warn_renamed
 
 def check_controllers() -> None:
     """ImportError with the fix when the importable ``controllers`` is not this distribution's (an
-    unrelated distribution of that name shares ``site-packages/controllers/``; see README)."""
+    unrelated distribution of that name shares ``site-packages/controllers/``; CHANGELOG.md, "The
+    installed name `controllers`")."""
     import controllers
 
     if getattr(controllers, "DISTRIBUTION", None) != "corridor-nmpc":

@@ -317,7 +317,7 @@ def _add_robustness(sub: Any) -> None:
                         "interrupted sweep resumes (empty it after changing a controller; "
                         "default: none)")
     p.add_argument("--backend", default="loky", choices=("loky", "dask", "ray"),
-                   help="joblib backend (dask/ray: a cluster engine, see README)")
+                   help="joblib backend (dask/ray: a cluster engine, see docs/guides/sweeps.md)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="--backend dask: the distributed scheduler, e.g. tcp://10.0.0.5:8786 "
                    "(default: a LocalCluster of --n-jobs worker processes on 127.0.0.1)")

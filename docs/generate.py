@@ -95,7 +95,8 @@ def attribute_docs(module: str) -> dict[tuple[str, str], str]:
 # ------------------------------------------------------------------------------------ API pages
 def public_modules() -> list[str]:
     """Every public module of the packages, in package order, then by name. A module whose import
-    warns with a DeprecationWarning is an alias of a moved one and is left out."""
+    warns with a :class:`~corridor_env.deprecation.CorridorDeprecationWarning` is an alias of a
+    moved one and is left out."""
     names: list[str] = []
     for package in PACKAGES:
         pkg = importlib.import_module(package)
@@ -110,8 +111,9 @@ def public_modules() -> list[str]:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 importlib.import_module(info.name)
-            if any(issubclass(w.category, DeprecationWarning) and info.name in str(w.message)
-                   for w in caught):
+            from corridor_env.deprecation import CorridorDeprecationWarning
+
+            if any(issubclass(w.category, CorridorDeprecationWarning) for w in caught):
                 continue
             names.append(info.name)
     return names

@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
 
     for n in args.horizons:
         env = gym.make("CorridorTracking-v0", scenario=args.scenario, horizon=max(n, 20))
-        policy = make_controller(args.variant, env, horizon=n)
+        policy = make_controller(args.variant, env, prediction_horizon=n)
         obs, _ = env.reset(seed=0)
         clearance, e_lat, wall, failed, done = [], [], [], 0, False
         while not done:

@@ -174,7 +174,7 @@ def test_body_variant_generated_with_multiple_shooting(shared_cache, monkeypatch
     loop of sqpmethod, step for step, with the same verdicts."""
     monkeypatch.setenv(CACHE_ENV, str(shared_cache))
     env = gym.make("CorridorTracking-v0", scenario="recovery_circle")
-    kw = {"variant": "improved_footprint", "horizon": 6}
+    kw = {"variant": "improved_footprint", "prediction_horizon": 6}
     gen = NMPCPolicy.from_env(env, compiled=True, **kw)
     assert gen.settings.shooting == "multiple" and isinstance(gen.problem.step, GeneratedStep)
     plain = NMPCPolicy.from_env(env, compiled=False, **kw)

@@ -68,7 +68,7 @@ def test_compiled_once_then_loaded_from_the_cache_for_every_parameter_set(tmp_pa
     # other weights, penalty constants and torque limits are runtime parameters: the same file
     hw_env = gym.make("CorridorTracking-v0", scenario="hardware_line")
     hw_env.reset()
-    compiled = {"horizon": HORIZON, "compiled": True, "generate": generate}
+    compiled = {"prediction_horizon": HORIZON, "compiled": True, "generate": generate}
     for other_settings in (settings_from_env(env, "improved", rho_base=1e4, Q=(1, 2, 3, 4, 5), **compiled),
                            settings_from_env(hw_env, "improved", **compiled)):
         other = NLPProblem(other_settings)

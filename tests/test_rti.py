@@ -148,7 +148,7 @@ def test_manual_preparation_gives_the_automatic_closed_loop(cache, monkeypatch, 
     (the full iteration); every loop stays within 1e-5 m of SQP's."""
     monkeypatch.setenv("CORRIDOR_NMPC_CACHE", str(cache))
     env = gym.make("CorridorTracking-v0", scenario="recovery_circle")
-    kw = dict(variant="improved", horizon=HORIZON, compiled=compiled)
+    kw = dict(variant="improved", prediction_horizon=HORIZON, compiled=compiled)
     auto = NMPCPolicy.from_env(env, solver="rti", **kw)
     manual = NMPCPolicy.from_env(env, solver="rti", preparation="manual", **kw)
     a_auto, e_auto, i_auto = _closed_loop(auto, "recovery_circle")

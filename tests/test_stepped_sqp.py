@@ -16,7 +16,7 @@ from controllers.solvers import TERMINATIONS, SolverOptions
 from controllers.variants import VARIANTS, Variant
 
 HORIZON = 6
-BODY = {"variant": "improved_footprint", "horizon": HORIZON, "compiled": False}
+BODY = {"variant": "improved_footprint", "prediction_horizon": HORIZON, "compiled": False}
 
 
 def make_env(scenario: str = "hardware_circle", **kw):
@@ -48,7 +48,7 @@ def test_the_artifact_does_not_depend_on_the_termination(shared_cache, monkeypat
     """The loop is the policy's: both terminations of one solver use the same compiled artifact."""
     monkeypatch.setenv(CACHE_ENV, str(shared_cache))
     env = make_env()
-    kw = {"horizon": 4, "compiled": True, "max_iter": 1}
+    kw = {"prediction_horizon": 4, "compiled": True, "max_iter": 1}
     a = NLPProblem(settings_from_env(env, "standard", **kw))
     b = NLPProblem(settings_from_env(env, "standard", termination="kkt", **kw))
     assert a.compiled and a.cache_file is not None and a.cache_file == b.cache_file and not b.built

@@ -45,7 +45,7 @@ def _episode(policy: NMPCPolicy, index: int) -> tuple[np.ndarray, list[str]]:
 
 def _policies(**overrides) -> list[NMPCPolicy]:
     return [NMPCPolicy.from_env(gym.make("CorridorTracking-v0", scenario=SCENARIOS[i % 2]),
-                                horizon=HORIZON, **overrides) for i in range(THREADS)]
+                                prediction_horizon=HORIZON, **overrides) for i in range(THREADS)]
 
 
 def _in_threads(policies: list[NMPCPolicy], repeats: int = 3) -> list[list[tuple[np.ndarray, list[str]]]]:
@@ -109,7 +109,7 @@ def test_uncompiled_policies_in_threads_act_as_one_after_the_other():
 def test_one_policy_called_from_several_threads_serialises_its_calls():
     """Calls on one policy from several threads run one at a time (its warm starts and buffers
     are its own): no call enters the solve while another is inside it."""
-    policy = NMPCPolicy.from_env(gym.make("CorridorTracking-v0"), horizon=HORIZON, compiled=False)
+    policy = NMPCPolicy.from_env(gym.make("CorridorTracking-v0"), prediction_horizon=HORIZON, compiled=False)
     inside, overlaps = [0], []
     solve = policy._solve_params
 
