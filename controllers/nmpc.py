@@ -139,7 +139,7 @@ from controllers.rti import RTIState, RTIStep
 from controllers.solvers import RETRY_SHARE, SolverOptions
 from controllers.status import Status
 from controllers.variants import Fallback, Variant
-from corridor_env.deprecation import register, warn_renamed
+from corridor_env.deprecation import register, renamed_attribute, warn_renamed
 from corridor_env.dynamics import ACTION_DIM, STATE_DIM, step
 from corridor_env.observation import decode_global, obs_size
 from corridor_env.params import is_integer
@@ -160,7 +160,6 @@ def check_compensated_delay(value: Any) -> int:
 
 
 register("NMPCPolicy.from_env", "input_delay", "compensated_delay")
-register("NMPCPolicy", "input_delay", "compensated_delay")
 
 
 class _Role(str, enum.Enum):
@@ -371,11 +370,7 @@ class NMPCPolicy:
         return cls(settings_from_env(env, variant, solver, **overrides), obs_horizon=base.horizon,
                    compensated_delay=d)
 
-    @property
-    def input_delay(self) -> int:
-        """Deprecated: :attr:`compensated_delay`."""
-        warn_renamed("NMPCPolicy", "input_delay", "compensated_delay")
-        return self.compensated_delay
+    input_delay = renamed_attribute("NMPCPolicy", "input_delay", "compensated_delay")  # deprecated
 
     @property
     def variant(self) -> str:

@@ -9,7 +9,7 @@ from typing import Any
 from controllers.solvers import SHOOTING, SolverOptions
 from controllers.variants import VARIANT_NAMES, Variant, get_variant
 from corridor_env.costs import CostWeights, ParameterSet, SlackPenalty
-from corridor_env.deprecation import module_aliases, register, warn_renamed
+from corridor_env.deprecation import module_aliases, register, renamed_attribute, warn_renamed
 from corridor_env.geometry import HEADING_REFERENCES
 from corridor_env.params import RobotParams, is_integer
 
@@ -30,8 +30,6 @@ _PENALTY_FIELDS = ("rho_base", "gamma", "lambda_lin")
 _NEW_SPELLING = {**DEPRECATED_OVERRIDES, "realtime": 'deadline_s="variant"'}
 for _old, _new in _NEW_SPELLING.items():
     register("NMPCPolicy.from_env", _old, _new)
-register("NMPCSettings", "horizon", "prediction_horizon")
-register("NMPCSettings", "corridor_heading", "heading_reference")
 __getattr__ = module_aliases(__name__, {"ALL_VARIANTS": ("controllers.variants.VARIANT_NAMES",
                                                          lambda: VARIANT_NAMES)})
 
@@ -103,17 +101,9 @@ class NMPCSettings:
         """The variant's name."""
         return self.variant.name
 
-    @property
-    def horizon(self) -> int:
-        """Deprecated: :attr:`prediction_horizon`."""
-        warn_renamed("NMPCSettings", "horizon", "prediction_horizon")
-        return self.prediction_horizon
-
-    @property
-    def corridor_heading(self) -> str:
-        """Deprecated: :attr:`heading_reference` (the env's name)."""
-        warn_renamed("NMPCSettings", "corridor_heading", "heading_reference")
-        return self.heading_reference
+    # deprecated names (CHANGELOG.md, 1.0.0)
+    horizon = renamed_attribute("NMPCSettings", "horizon", "prediction_horizon")
+    corridor_heading = renamed_attribute("NMPCSettings", "corridor_heading", "heading_reference")
 
     @property
     def soft(self) -> bool:

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from controllers.modes import MODE_NAMES, QRQP_DUAL_INF_TOL, QRQP_MAX_ITER, SolverMode, get_mode  # noqa: F401
-from corridor_env.deprecation import module_aliases, register, warn_renamed
+from corridor_env.deprecation import module_aliases, renamed_attribute
 from corridor_env.params import is_integer, is_real
 
 #: The solver names (``controllers.modes.MODES``: what each means).
@@ -214,29 +214,13 @@ class SolverOptions:
         return "daqp" if shooting == "single" else "qrqp"
 
     # deprecated names (CHANGELOG.md, 1.0.0)
-    @property
-    def budget_s(self) -> float:
-        """Deprecated: :attr:`deadline`."""
-        warn_renamed("SolverOptions", "budget_s", "deadline")
-        return self.deadline
-
-    @property
-    def c_compiler(self) -> str:
-        """Deprecated: :attr:`resolved_compiler`."""
-        warn_renamed("SolverOptions", "c_compiler", "resolved_compiler")
-        return self.resolved_compiler
-
-    @property
-    def qpsol(self) -> str:
-        """Deprecated: :attr:`qp_solver`."""
-        warn_renamed("SolverOptions", "qpsol", "qp_solver")
-        return self.qp_solver
+    budget_s = renamed_attribute("SolverOptions", "budget_s", "deadline")
+    c_compiler = renamed_attribute("SolverOptions", "c_compiler", "resolved_compiler")
+    qpsol = renamed_attribute("SolverOptions", "qpsol", "qp_solver")
 
     def casadi_options(self, shooting: str = "single") -> dict[str, Any]:
         """``nlpsol`` options (the mode's, ``controllers.modes``): expanded SX, no output on
         stdout, no exception on failure (the JIT options are added by ``controllers.compiled``)."""
         return self.mode.casadi_options(self, shooting)
 
-for _old, _new in (("budget_s", "deadline"), ("c_compiler", "resolved_compiler"), ("qpsol", "qp_solver")):
-    register("SolverOptions", _old, _new)
 __getattr__ = module_aliases(__name__, {"QPSOLS": ("QP_SOLVERS", lambda: QP_SOLVERS)})

@@ -9,7 +9,8 @@ import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
 
-__all__ = ["ALIASES", "REMOVAL", "CorridorDeprecationWarning", "module_aliases", "register", "warn_renamed"]
+__all__ = ["ALIASES", "REMOVAL", "CorridorDeprecationWarning", "module_aliases", "register",
+           "renamed_attribute", "warn_renamed"]
 
 #: The release that removes the deprecated names of this one.
 REMOVAL = "1.1.0"
@@ -52,3 +53,15 @@ def module_aliases(module: str, aliases: Mapping[str, tuple[str, Callable[[], An
         raise AttributeError(f"module {module!r} has no attribute {name!r}")
 
     return __getattr__
+
+
+def renamed_attribute(where: str, old: str, new: str) -> property:
+    """A read-only property for the deprecated attribute ``old`` of class ``where``: it warns and
+    returns ``self.<new>``; registered in :data:`ALIASES`."""
+    register(where, old, new)
+
+    def get(self: Any) -> Any:
+        warn_renamed(where, old, new)
+        return getattr(self, new)
+
+    return property(get, doc=f"Deprecated: ``{new}`` (removed in {REMOVAL}).")
