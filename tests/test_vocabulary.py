@@ -213,3 +213,25 @@ def test_no_name_stands_for_two_concepts():
         for name in names - {None}:
             assert owner.setdefault(name, c.concept) == c.concept, (name, owner[name], c.concept)
 
+
+
+def test_the_shipped_models_load_and_act_under_the_new_names():
+    # the suite turns a deprecated name into an error: every shipped model's saved configuration
+    # (env keywords, the imitation config) builds its env and acts without one
+    from controllers.imitation import ILPolicy, il_model_seeds, shipped_il_models
+    from controllers.rl import RLPolicy, model_seeds, models_dir, shipped_models
+
+    loaded = 0
+    for name in shipped_models():
+        for seed in model_seeds(models_dir() / name) or [None]:
+            policy = RLPolicy.load(name, seed=seed)
+            env = policy.make_env()
+            obs, _ = env.reset(seed=0)
+            action, _ = policy.predict(obs, deterministic=True)
+            assert env.action_space.contains(action.astype(env.action_space.dtype))
+            loaded += 1
+    for name in shipped_il_models():
+        for seed in il_model_seeds(models_dir() / name):
+            assert ILPolicy.load(name, seed=seed).plan_steps >= 2
+            loaded += 1
+    assert loaded >= len(shipped_models())
