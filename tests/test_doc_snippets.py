@@ -79,6 +79,11 @@ def test_the_sources_have_blocks():
     assert any(s.expected for s in ALL)
 
 
+def test_every_block_of_the_readme_and_the_guides_runs():
+    # a block that trains, sweeps or starts a cluster runs too, on a small budget its text states
+    assert not [s.id for s in ALL if s.skip is not None]
+
+
 @pytest.mark.parametrize("snippet", [s for s in ALL if s.skip is not None], ids=lambda s: s.id)
 def test_a_skipped_block_says_why(snippet):
     assert len(snippet.skip.split()) >= 3, f"{snippet.id}: say why the block is skipped"
